@@ -1,0 +1,59 @@
+# PHSB VCU: entry points. `make help` lists them.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+BUILD := build
+HOST := $(BUILD)/host
+CORE := firmware/vcu_c/core
+HYPOTHESIS_PROFILE ?= ci
+
+.PHONY: help setup gen check-gen build cross lint test test-long bench demo clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+setup: ## install system packages (apt) and the Python venv, once
+	@tools/setup.sh
+
+gen: setup ## regenerate the firmware codec (from dbc/) and tables (from pyhil/data/)
+	$(PY) -m pyhil.codegen.dbc_c
+	$(PY) -m pyhil.codegen.tables
+
+check-gen: setup ## fail if the generated firmware files are stale
+	$(PY) -m pyhil.codegen.dbc_c --check
+	$(PY) -m pyhil.codegen.tables --check
+
+build: setup ## build the core library, libvcu.so and vcu_replay (build/host)
+	@cmake -S firmware -B $(HOST) -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build $(HOST) -j2
+
+cross: setup ## build the core for Cortex-M4 and M0+ (arm-none-eabi), print sizes
+	@command -v arm-none-eabi-gcc >/dev/null || { echo "cross: arm-none-eabi-gcc missing: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi" >&2; exit 1; }
+	@for cpu in cortex-m4 cortex-m0plus; do \
+	  cmake -S firmware -B $(BUILD)/$$cpu -DCMAKE_TOOLCHAIN_FILE=cmake/arm-none-eabi.cmake \
+	    -DVCU_CPU=$$cpu -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null && \
+	  { cmake --build $(BUILD)/$$cpu -j2 >$(BUILD)/$$cpu.log 2>&1 || { cat $(BUILD)/$$cpu.log; exit 1; }; } && \
+	  grep check_core $(BUILD)/$$cpu.log && \
+	  echo "$$cpu (text = flash code+const, data+bss = RAM):"; \
+	  arm-none-eabi-size -t $(BUILD)/$$cpu/libvcu_core.a | tail -1; \
+	done
+
+lint: setup ## ruff on Python, cppcheck on the firmware core
+	$(VENV)/bin/ruff check pyhil tests
+	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
+	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
+
+test: build cross check-gen lint ## everything: builds, generated-file check, lint, pytest
+	$(PY) -m pytest -q --hypothesis-profile=$(HYPOTHESIS_PROFILE)
+
+test-long: ## the tests with many more hypothesis examples
+	$(MAKE) test HYPOTHESIS_PROFILE=long
+
+demo: build ## the main job for now: a scripted drive through every energy and work mode
+	$(PY) -m pyhil demo
+
+bench: build cross ## instructions per 10 ms step (callgrind) and ARM sizes of the core
+	$(PY) -m pyhil.bench
+
+clean: ## remove build outputs (keeps .venv)
+	rm -rf $(BUILD)

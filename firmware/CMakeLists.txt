@@ -1,0 +1,61 @@
+# PHSB VCU firmware: the portable core (static library, shared library for the Python
+# rig and tests) and the host program. Cross builds: cmake/arm-none-eabi.cmake.
+cmake_minimum_required(VERSION 3.16)
+project(phsb_vcu C)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(CMAKE_C_FLAGS_RELEASE "-O2")
+
+set(VCU_WARNINGS -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion
+    -Wshadow -Wstrict-prototypes -Wmissing-prototypes -Wcast-qual -Wundef)
+
+set(CORE_DIR ${CMAKE_CURRENT_SOURCE_DIR}/vcu_c/core)
+set(VCU_CORE_SOURCES
+  ${CORE_DIR}/vcu_calib.c
+  ${CORE_DIR}/vcu_can.c
+  ${CORE_DIR}/vcu_e2e.c
+  ${CORE_DIR}/vcu_energy.c
+  ${CORE_DIR}/vcu_split.c
+  ${CORE_DIR}/vcu_step.c
+  ${CORE_DIR}/gen/phsb_can.c
+  ${CORE_DIR}/gen/vcu_maps_gen.c)
+
+# The core must hold no floating point: on x86-64 forbid the FP registers; on any
+# target the symbol check below is what proves it (soft-float helpers would link).
+set(VCU_CORE_FLAGS ${VCU_WARNINGS})
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU" AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  list(APPEND VCU_CORE_FLAGS -mgeneral-regs-only)
+endif()
+# The call graph of every core object, checked for recursion.
+if(CMAKE_C_COMPILER_ID STREQUAL "GNU")
+  list(APPEND VCU_CORE_FLAGS -fcallgraph-info)
+endif()
+
+add_library(vcu_core STATIC ${VCU_CORE_SOURCES})
+target_include_directories(vcu_core PUBLIC ${CORE_DIR})
+target_compile_options(vcu_core PRIVATE ${VCU_CORE_FLAGS})
+
+find_package(Python3 COMPONENTS Interpreter)
+add_custom_command(TARGET vcu_core POST_BUILD
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tools/check_core.py
+          --nm ${CMAKE_NM} --lib $<TARGET_FILE:vcu_core>
+          --ci-dir ${CMAKE_CURRENT_BINARY_DIR}/CMakeFiles/vcu_core.dir
+  COMMENT "Checking the core for floating point, heap use and recursion"
+  VERBATIM)
+
+if(NOT CMAKE_CROSSCOMPILING)
+  # Shared library for the Python binding (pyhil.binding) and the tests.
+  add_library(vcu SHARED ${VCU_CORE_SOURCES})
+  target_include_directories(vcu PUBLIC ${CORE_DIR})
+  target_compile_options(vcu PRIVATE ${VCU_WARNINGS})
+
+  # Host program: replays recorded signal vectors through the core.
+  add_executable(vcu_replay vcu_c/port/linux/replay_main.c)
+  target_link_libraries(vcu_replay PRIVATE vcu_core)
+  target_compile_options(vcu_replay PRIVATE ${VCU_WARNINGS})
+endif()

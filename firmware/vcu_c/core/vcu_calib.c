@@ -1,0 +1,35 @@
+#include "vcu_calib.h"
+
+#include "gen/vcu_maps_gen.h"
+
+const vcu_calib_t vcu_calib_default = {
+    .soc_cd_c01pct = 6500u,
+    .soc_cs_c01pct = 3000u,
+    .soc_cs_margin_c01pct = 100u,
+    .v_clutch_on_c01kmh = 4200u,
+    .v_clutch_off_c01kmh = 3800u,
+    .v_clutch_regen_min_c01kmh = 2000u,
+    .eng_spd_min_rpm = VCU_MAP_ENG_SPD_MIN_RPM,
+    .eng_spd_max_rpm = VCU_MAP_ENG_SPD_MAX_RPM,
+    .brk_trq_max_Nm = 6700,
+    .pedal_deadband_pml = 5u,
+    .td_slew_dNm_per_step = 1000,
+    .regen_v_min_c01kmh = 300u,
+    .regen_v_full_c01kmh = 800u,
+    .regen_pedal_fade_start_pml = 600u,
+    .regen_pedal_fade_end_pml = 900u,
+    .regen_trq_max_dNm = 12000,
+    .apu_pwr_min_hW = VCU_MAP_APU_PWR_MIN_HW,
+    .apu_pwr_max_hW = VCU_MAP_APU_PWR_MAX_HW,
+    .cs_charge_pwr_hW = 200u,
+    .eta_elec_pct = 90u,
+    .aux_pwr_hW = 30u,
+    .rx_timeout_cycles = 3u,
+    .e2e_max_counter_step = 3u,
+    .e2e_fault_frames = 3u,
+    .pedal_both_pml = 50u,
+    .soc_jump_max_c01pct = 200u,
+    .soc_jump_confirm_frames = 5u,
+    .spd_plaus_c01kmh = 500u,
+    .spd_plaus_steps = 10u,
+};

@@ -1,0 +1,233 @@
+/* Frame level: table-driven receive checks, decoding, timeouts, and transmission. */
+#include <stddef.h>
+
+#include "vcu_core.h"
+#include "vcu_e2e.h"
+#include "vcu_fxp.h"
+
+/* Which input source each received message feeds (0: not an input of the VCU). */
+static const uint16_t rx_source[PHSB_MSG_COUNT] = {
+    [PHSB_MSG_DRV_PEDAL] = VCU_SRC_PEDAL,
+    [PHSB_MSG_CHS_SPEED] = VCU_SRC_SPEED,
+    [PHSB_MSG_TMC_STATUS] = VCU_SRC_TM,
+    [PHSB_MSG_TMC_LIMITS] = VCU_SRC_TM_LIM,
+    [PHSB_MSG_ISG_STATUS] = VCU_SRC_ISG,
+    [PHSB_MSG_ISG_LIMITS] = VCU_SRC_ISG_LIM,
+    [PHSB_MSG_ECU_STATUS] = VCU_SRC_ENG,
+    [PHSB_MSG_BMS_STATUS] = VCU_SRC_BMS,
+    [PHSB_MSG_BMS_LIMITS] = VCU_SRC_BMS_LIM,
+};
+
+static uint32_t sat_inc_u32(uint32_t x) { return (x < UINT32_MAX) ? (x + 1u) : x; }
+
+/* Decode into the input image. A component reporting a fault counts as lost. */
+static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
+{
+    vcu_inputs_t *in = &v->rx_in;
+    switch (idx) {
+    case PHSB_MSG_DRV_PEDAL: {
+        phsb_drv_pedal_t m;
+        phsb_drv_pedal_unpack(&m, buf);
+        in->acc_pedal_pml = m.acc_pedal_pml;
+        in->brk_pedal_pml = m.brk_pedal_pml;
+        in->charge_event = m.charge_event;
+        return 1u;
+    }
+    case PHSB_MSG_CHS_SPEED: {
+        phsb_chs_speed_t m;
+        phsb_chs_speed_unpack(&m, buf);
+        in->veh_spd_c01kmh = m.veh_spd_c01kmh;
+        return 1u;
+    }
+    case PHSB_MSG_TMC_STATUS: {
+        phsb_tmc_status_t m;
+        phsb_tmc_status_unpack(&m, buf);
+        in->tm_spd_rpm = m.tm_spd_rpm;
+        return (uint8_t)(m.tm_fault == 0u);
+    }
+    case PHSB_MSG_TMC_LIMITS: {
+        phsb_tmc_limits_t m;
+        phsb_tmc_limits_unpack(&m, buf);
+        in->tm_trq_mot_max_dNm = m.tm_trq_mot_max_dNm;
+        in->tm_trq_gen_max_dNm = m.tm_trq_gen_max_dNm;
+        return 1u;
+    }
+    case PHSB_MSG_ISG_STATUS: {
+        phsb_isg_status_t m;
+        phsb_isg_status_unpack(&m, buf);
+        return (uint8_t)(m.isg_fault == 0u);
+    }
+    case PHSB_MSG_ISG_LIMITS: {
+        phsb_isg_limits_t m;
+        phsb_isg_limits_unpack(&m, buf);
+        in->isg_trq_mot_max_dNm = m.isg_trq_mot_max_dNm;
+        in->isg_trq_gen_max_dNm = m.isg_trq_gen_max_dNm;
+        return 1u;
+    }
+    case PHSB_MSG_ECU_STATUS: {
+        phsb_ecu_status_t m;
+        phsb_ecu_status_unpack(&m, buf);
+        in->eng_spd_rpm = (int16_t)vcu_min_i32(m.eng_spd_rpm, INT16_MAX);
+        return 1u;
+    }
+    case PHSB_MSG_BMS_STATUS: {
+        phsb_bms_status_t m;
+        phsb_bms_status_unpack(&m, buf);
+        in->soc_c01pct = m.soc_c01pct;
+        return 1u;
+    }
+    case PHSB_MSG_BMS_LIMITS: {
+        phsb_bms_limits_t m;
+        phsb_bms_limits_unpack(&m, buf);
+        in->p_dis_max_hW = m.p_dis_max_hW;
+        in->p_chg_max_hW = m.p_chg_max_hW;
+        return 1u;
+    }
+    default:
+        return 0u;
+    }
+}
+
+void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
+{
+    const int32_t idx = phsb_msg_find(id);
+    if ((idx < 0) || (rx_source[idx] == 0u)) {
+        v->rx_unknown_frames = sat_inc_u32(v->rx_unknown_frames);
+        return;
+    }
+    const phsb_msg_info_t *info = &phsb_msgs[idx];
+    if ((data == NULL) || (dlc != info->dlc)) {
+        v->rx_bad_length_frames = sat_inc_u32(v->rx_bad_length_frames);
+        return;
+    }
+    uint8_t buf[8] = {0};
+    for (uint32_t i = 0u; i < dlc; i++) {
+        buf[i] = data[i];
+    }
+    vcu_rx_slot_t *slot = &v->rx[idx];
+    if (info->e2e != 0u) {
+        const uint8_t counter = vcu_e2e_counter(buf, dlc);
+        const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
+        const uint8_t counter_ok =
+            (uint8_t)((slot->seen == 0u) || ((step >= 1u) && (step <= v->cal->e2e_max_counter_step)));
+        if ((buf[dlc - 1u] != vcu_e2e_checksum(id, buf, dlc)) || (counter_ok == 0u)) {
+            v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
+            if (slot->bad_run < UINT8_MAX) {
+                slot->bad_run++;
+            }
+            /* Resynchronise on the counter so one lost burst does not block forever. */
+            slot->last_counter = counter;
+            return;
+        }
+        slot->last_counter = counter;
+    }
+    /* A frame whose content says "faulted" still refreshes timing; it is just not valid. */
+    slot->bad_run = (decode(v, idx, buf) != 0u) ? 0u : UINT8_MAX;
+    slot->age_ms = 0u;
+    slot->seen = 1u;
+}
+
+static uint16_t rx_valid_mask(const vcu_t *v)
+{
+    uint16_t valid = 0u;
+    for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
+        const vcu_rx_slot_t *slot = &v->rx[i];
+        const uint32_t timeout_ms = (uint32_t)phsb_msgs[i].cycle_ms * v->cal->rx_timeout_cycles;
+        if ((rx_source[i] != 0u) && (slot->seen != 0u) && (slot->age_ms <= timeout_ms) &&
+            (slot->bad_run < v->cal->e2e_fault_frames)) {
+            valid |= rx_source[i];
+        }
+    }
+    return valid;
+}
+
+static void tx_push(vcu_t *v, uint32_t idx, const uint8_t buf[8])
+{
+    if (v->tx_len >= VCU_TX_QUEUE_LEN) {
+        return; /* cannot happen with three messages; kept for safety */
+    }
+    vcu_frame_t *f = &v->tx[v->tx_len];
+    f->id = phsb_msgs[idx].id;
+    f->dlc = phsb_msgs[idx].dlc;
+    for (uint32_t i = 0u; i < 8u; i++) {
+        f->data[i] = buf[i];
+    }
+    if (phsb_msgs[idx].e2e != 0u) {
+        vcu_e2e_seal(f->id, f->data, f->dlc, v->tx_counter[idx]);
+        v->tx_counter[idx] = (uint8_t)((v->tx_counter[idx] + 1u) & 0x0Fu);
+    }
+    v->tx_len++;
+}
+
+static uint16_t sat_u16_u32(uint32_t x) { return (x > UINT16_MAX) ? UINT16_MAX : (uint16_t)x; }
+
+static void tx_build(vcu_t *v, const vcu_outputs_t *out)
+{
+    uint8_t buf[8];
+    const phsb_vcu_ptcmd_t pt = {
+        .tm_trq_req_dNm = out->tm_trq_dNm,
+        .isg_trq_req_dNm = out->isg_trq_dNm,
+        .eng_trq_req_dNm = out->eng_trq_dNm,
+        .eng_on_req = out->eng_on,
+        .clutch_req = out->clutch_closed,
+    };
+    phsb_vcu_ptcmd_pack(buf, &pt);
+    tx_push(v, PHSB_MSG_VCU_PTCMD, buf);
+    const phsb_vcu_auxcmd_t aux = {
+        .brk_fric_req_daNm = out->brk_fric_daNm,
+        .eng_spd_req_rpm = out->eng_spd_req_rpm,
+        .energy_mode = out->energy_mode,
+        .work_mode = out->work_mode,
+        .series_sub = out->series_sub,
+    };
+    phsb_vcu_auxcmd_pack(buf, &aux);
+    tx_push(v, PHSB_MSG_VCU_AUXCMD, buf);
+    if ((v->time_ms % PHSB_VCU_STATUS_CYCLE_MS) == 0u) {
+        const phsb_vcu_status_t st = {
+            .soc_used_c01pct = out->soc_used_c01pct,
+            .fault_flags = out->fault_flags,
+            .rx_bad_frames = sat_u16_u32(v->rx_unknown_frames + v->rx_bad_length_frames + v->rx_bad_e2e_frames),
+            .td_dNm = vcu_sat_i16(out->td_dNm),
+        };
+        phsb_vcu_status_pack(buf, &st);
+        tx_push(v, PHSB_MSG_VCU_STATUS, buf);
+    }
+}
+
+void vcu_task_10ms(vcu_t *v)
+{
+    for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
+        const uint32_t age = (uint32_t)v->rx[i].age_ms + VCU_STEP_MS;
+        v->rx[i].age_ms = sat_u16_u32(age);
+    }
+    vcu_inputs_t in = v->rx_in;
+    in.valid = rx_valid_mask(v);
+    vcu_outputs_t out;
+    vcu_step(v, &in, &out);
+    v->tx_len = 0u;
+    v->tx_next = 0u;
+    tx_build(v, &out);
+    v->time_ms += VCU_STEP_MS;
+}
+
+uint8_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame)
+{
+    if (v->tx_next >= v->tx_len) {
+        return 0u;
+    }
+    *frame = v->tx[v->tx_next];
+    v->tx_next++;
+    return 1u;
+}
+
+void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
+{
+    stats->unknown_id = v->rx_unknown_frames;
+    stats->bad_length = v->rx_bad_length_frames;
+    stats->bad_e2e = v->rx_bad_e2e_frames;
+}
+
+void vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out)
+{
+    *out = v->last_out;
+}

@@ -1,0 +1,13 @@
+/* End-to-end protection of safety-relevant frames (see dbc/phsb.dbc's comment):
+ * a 4-bit alive counter in the high nibble of byte dlc-2 and a CRC-8 SAE J1850
+ * over the identifier and bytes 0..dlc-2 in byte dlc-1. dlc must be >= 2. */
+#ifndef VCU_E2E_H
+#define VCU_E2E_H
+
+#include <stdint.h>
+
+uint8_t vcu_e2e_checksum(uint32_t id, const uint8_t *data, uint8_t dlc);
+uint8_t vcu_e2e_counter(const uint8_t *data, uint8_t dlc);
+void vcu_e2e_seal(uint32_t id, uint8_t *data, uint8_t dlc, uint8_t counter);
+
+#endif /* VCU_E2E_H */

@@ -1,0 +1,88 @@
+/* Fixed-point helpers: saturation, clamping, table interpolation, power/torque.
+ *
+ * Units: torque in dNm (0.1 Nm), speed in rpm, power in W. All arithmetic that can
+ * overflow goes through a wider type and saturates back; nothing here uses floating
+ * point (the build checks the objects for soft-float helpers).
+ */
+#ifndef VCU_FXP_H
+#define VCU_FXP_H
+
+#include <stdint.h>
+
+static inline int32_t vcu_min_i32(int32_t a, int32_t b) { return (a < b) ? a : b; }
+static inline int32_t vcu_max_i32(int32_t a, int32_t b) { return (a > b) ? a : b; }
+
+static inline int32_t vcu_clamp_i32(int32_t x, int32_t lo, int32_t hi)
+{
+    return (x < lo) ? lo : ((x > hi) ? hi : x);
+}
+
+static inline int32_t vcu_abs_i32(int32_t x)
+{
+    return (x < 0) ? ((x == INT32_MIN) ? INT32_MAX : -x) : x;
+}
+
+static inline int32_t vcu_sat_i64(int64_t x)
+{
+    return (x > INT32_MAX) ? INT32_MAX : ((x < INT32_MIN) ? INT32_MIN : (int32_t)x);
+}
+
+static inline int16_t vcu_sat_i16(int32_t x)
+{
+    return (int16_t)vcu_clamp_i32(x, INT16_MIN, INT16_MAX);
+}
+
+static inline uint16_t vcu_sat_u16(int32_t x)
+{
+    return (uint16_t)vcu_clamp_i32(x, 0, UINT16_MAX);
+}
+
+static inline int32_t vcu_add_sat(int32_t a, int32_t b) { return vcu_sat_i64((int64_t)a + b); }
+static inline int32_t vcu_sub_sat(int32_t a, int32_t b) { return vcu_sat_i64((int64_t)a - b); }
+
+/* x * num / den rounded toward zero, saturated; den must not be zero. */
+static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
+{
+    return vcu_sat_i64(((int64_t)x * num) / den);
+}
+
+/* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. */
+static inline int32_t vcu_power_W(int32_t trq_dNm, int32_t spd_rpm)
+{
+    return vcu_sat_i64(((int64_t)trq_dNm * spd_rpm * 10472) / 1000000);
+}
+
+/* Torque for a power at a speed (dNm); zero at standstill, where no power flows. */
+static inline int32_t vcu_trq_from_power_dNm(int32_t pwr_W, int32_t spd_rpm)
+{
+    return (spd_rpm == 0) ? 0 : vcu_sat_i64(((int64_t)pwr_W * 95493) / ((int64_t)spd_rpm * 1000));
+}
+
+/* A 1-D lookup table: x breakpoints strictly increasing; clamped at both ends. */
+typedef struct {
+    const int16_t *x;
+    const int16_t *y;
+    uint8_t n;
+} vcu_lut_t;
+
+static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
+{
+    if (x <= t->x[0]) {
+        return t->y[0];
+    }
+    const uint32_t last = (uint32_t)t->n - 1u;
+    if (x >= t->x[last]) {
+        return t->y[last];
+    }
+    uint32_t i = 1u;
+    while (x > t->x[i]) { /* tables are short (< 32 points): a scan is cheapest */
+        i++;
+    }
+    const int32_t x0 = t->x[i - 1u];
+    const int32_t y0 = t->y[i - 1u];
+    const int32_t dx = (int32_t)t->x[i] - x0;
+    const int32_t dy = (int32_t)t->y[i] - y0;
+    return y0 + (int32_t)(((int64_t)dy * (x - x0)) / dx);
+}
+
+#endif /* VCU_FXP_H */

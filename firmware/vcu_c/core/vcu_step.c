@@ -1,0 +1,205 @@
+/* The 10 ms step: input plausibility, fault reactions, then the rules. */
+#include <stddef.h>
+
+#include "vcu_core.h"
+#include "vcu_fxp.h"
+#include "gen/vcu_maps_gen.h"
+#include "vcu_rules.h"
+
+#define SOC_MAX_C01PCT 10000u
+#define PEDAL_MAX_PML 1000u
+#define SPEED_MAX_C01KMH ((uint16_t)PHSB_CHS_SPEED_VEH_SPD_C01KMH_MAX)
+
+void vcu_init(vcu_t *v, const vcu_calib_t *cal)
+{
+    *v = (vcu_t){0};
+    v->cal = (cal != NULL) ? cal : &vcu_calib_default;
+    v->energy_mode = (uint8_t)VCU_EM_EV;
+}
+
+static uint16_t speed_from_motor_c01kmh(int16_t tm_spd_rpm)
+{
+    return vcu_sat_u16(vcu_muldiv(vcu_abs_i32(tm_spd_rpm), 100000, VCU_MAP_RPM_PER_KMH_X1000));
+}
+
+static uint16_t abs_diff_u16(uint16_t a, uint16_t b)
+{
+    return (a > b) ? (uint16_t)(a - b) : (uint16_t)(b - a);
+}
+
+/* SoC supervision: out-of-range values are rejected, jumps rejected until a new value
+ * is confirmed by several consistent frames (a BMS recalibration). */
+static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults)
+{
+    const vcu_calib_t *cal = v->cal;
+    if ((in->valid & VCU_SRC_BMS) == 0u) {
+        return v->soc_accepted_c01pct;
+    }
+    if (in->soc_c01pct > SOC_MAX_C01PCT) {
+        *faults |= VCU_F_SIGNAL_RANGE;
+        return v->soc_accepted_c01pct;
+    }
+    if ((v->soc_have == 0u) ||
+        (abs_diff_u16(in->soc_c01pct, v->soc_accepted_c01pct) <= cal->soc_jump_max_c01pct)) {
+        v->soc_accepted_c01pct = in->soc_c01pct;
+        v->soc_jump_run = 0u;
+    } else {
+        const uint8_t consistent = (uint8_t)((v->soc_jump_run > 0u) &&
+            (abs_diff_u16(in->soc_c01pct, v->soc_jump_candidate_c01pct) <= cal->soc_jump_max_c01pct));
+        v->soc_jump_run = (consistent != 0u) ? (uint8_t)(v->soc_jump_run + 1u) : 1u;
+        v->soc_jump_candidate_c01pct = in->soc_c01pct;
+        if (v->soc_jump_run >= cal->soc_jump_confirm_frames) {
+            v->soc_accepted_c01pct = in->soc_c01pct;
+            v->soc_jump_run = 0u;
+        } else {
+            *faults |= VCU_F_SOC_JUMP;
+        }
+    }
+    if (v->soc_have == 0u) {
+        v->energy_mode = vcu_energy_initial(v->soc_accepted_c01pct, cal);
+    }
+    v->soc_have = 1u;
+    return v->soc_accepted_c01pct;
+}
+
+/* Vehicle speed: the wheel-speed signal, or the motor's when that is lost, out of
+ * range or disagrees with the motor for too long. */
+static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults, uint8_t *implausible)
+{
+    const uint16_t from_motor = speed_from_motor_c01kmh(in->tm_spd_rpm);
+    const uint8_t tm_ok = (uint8_t)((in->valid & VCU_SRC_TM) != 0u);
+    uint8_t spd_ok = (uint8_t)((in->valid & VCU_SRC_SPEED) != 0u);
+    if ((spd_ok != 0u) && (in->veh_spd_c01kmh > SPEED_MAX_C01KMH)) {
+        *faults |= VCU_F_SIGNAL_RANGE;
+        spd_ok = 0u;
+    }
+    if ((spd_ok != 0u) && (tm_ok != 0u) &&
+        (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal->spd_plaus_c01kmh)) {
+        if (v->spd_implaus_run < UINT8_MAX) {
+            v->spd_implaus_run++;
+        }
+    } else {
+        v->spd_implaus_run = 0u;
+    }
+    *implausible = (uint8_t)(v->spd_implaus_run >= v->cal->spd_plaus_steps);
+    if (*implausible != 0u) {
+        *faults |= VCU_F_SPEED_IMPLAUSIBLE;
+    }
+    return ((spd_ok != 0u) && (*implausible == 0u)) ? in->veh_spd_c01kmh : from_motor;
+}
+
+/* Pedals: clamped to 100 %; both pressed -> brake override until the accelerator is
+ * released; pedal frame lost -> accelerator released, brake held at its last value. */
+static void supervise_pedals(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults, uint16_t *acc, uint16_t *brk)
+{
+    const vcu_calib_t *cal = v->cal;
+    if ((in->valid & VCU_SRC_PEDAL) == 0u) {
+        *acc = 0u;
+        *brk = v->brk_held_pml;
+        return;
+    }
+    *acc = in->acc_pedal_pml;
+    *brk = in->brk_pedal_pml;
+    if ((*acc > PEDAL_MAX_PML) || (*brk > PEDAL_MAX_PML)) {
+        *faults |= VCU_F_SIGNAL_RANGE;
+        *acc = (uint16_t)vcu_min_i32(*acc, PEDAL_MAX_PML);
+        *brk = (uint16_t)vcu_min_i32(*brk, PEDAL_MAX_PML);
+    }
+    if ((*acc > cal->pedal_both_pml) && (*brk > cal->pedal_both_pml)) {
+        v->brake_override = 1u;
+    } else if (*acc <= cal->pedal_deadband_pml) {
+        v->brake_override = 0u;
+    }
+    if (v->brake_override != 0u) {
+        *faults |= VCU_F_PEDAL_BOTH;
+        *acc = 0u;
+    }
+    v->brk_held_pml = *brk;
+}
+
+static int32_t slew(int32_t prev, int32_t target, int32_t step)
+{
+    return prev + vcu_clamp_i32(target - prev, -step, step);
+}
+
+static int32_t limit_or_zero(uint16_t valid, uint16_t src, uint16_t value)
+{
+    return ((valid & src) != 0u) ? (int32_t)value : 0;
+}
+
+void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
+{
+    const vcu_calib_t *cal = v->cal;
+    uint16_t faults = (uint16_t)(~in->valid & VCU_SRC_ALL);
+    uint16_t acc = 0u;
+    uint16_t brk = 0u;
+    uint8_t spd_implausible = 0u;
+    supervise_pedals(v, in, &faults, &acc, &brk);
+    const uint16_t soc = supervise_soc(v, in, &faults);
+    const uint16_t v_kmh = supervise_speed(v, in, &faults, &spd_implausible);
+    const int32_t shaft_rpm = in->tm_spd_rpm;
+
+    /* Without the drive motor or the battery the controller cannot account for power:
+     * safe stop (no torque, engine off, clutch open, friction brake by pedal). */
+    const uint8_t safe = (uint8_t)(((in->valid & (VCU_SRC_TM | VCU_SRC_BMS)) != (VCU_SRC_TM | VCU_SRC_BMS)) ||
+                                   (v->soc_have == 0u));
+    const uint8_t engine_allowed = (uint8_t)(((in->valid & (VCU_SRC_ENG | VCU_SRC_ISG)) == (VCU_SRC_ENG | VCU_SRC_ISG)) &&
+                                             (spd_implausible == 0u) && (safe == 0u));
+
+    const int32_t td = slew(v->td_prev_dNm, vcu_demand_dNm(acc, brk, shaft_rpm, cal), cal->td_slew_dNm_per_step);
+    v->td_prev_dNm = td;
+
+    vcu_split_t split = {0};
+    if (safe != 0u) {
+        faults |= VCU_F_SAFE_STOP;
+        v->clutch_closed = 0u;
+        split.brk_fric_shaft_dNm = vcu_max_i32(-td, 0);
+        split.work_mode = (uint8_t)VCU_WM_SAFE;
+    } else {
+        v->energy_mode = vcu_energy_next(v->energy_mode, soc, in->charge_event, cal);
+        v->clutch_closed = vcu_clutch_next(v->clutch_closed,
+                                           (uint8_t)((engine_allowed != 0u) && (v->energy_mode != (uint8_t)VCU_EM_EV)),
+                                           v_kmh, shaft_rpm, (uint8_t)(td < 0), cal);
+        const vcu_split_in_t s = {
+            .energy_mode = v->energy_mode,
+            .clutch_closed = v->clutch_closed,
+            .engine_allowed = engine_allowed,
+            .soc_c01pct = soc,
+            .td_dNm = td,
+            .shaft_rpm = shaft_rpm,
+            .v_c01kmh = v_kmh,
+            .brk_pml = brk,
+            .tm_mot_max_dNm = limit_or_zero(in->valid, VCU_SRC_TM_LIM, in->tm_trq_mot_max_dNm),
+            .tm_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_TM_LIM, in->tm_trq_gen_max_dNm),
+            .isg_mot_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_mot_max_dNm),
+            .isg_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_gen_max_dNm),
+            .p_dis_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_dis_max_hW) * 100 -
+                           (int32_t)cal->aux_pwr_hW * 100,
+            .p_chg_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_chg_max_hW) * 100 +
+                           (((in->valid & VCU_SRC_BMS_LIM) != 0u) ? (int32_t)cal->aux_pwr_hW * 100 : 0),
+        };
+        vcu_split(&s, cal, &split);
+    }
+
+    *out = (vcu_outputs_t){0};
+    out->tm_trq_dNm = vcu_sat_i16(split.tm_dNm);
+    out->isg_trq_dNm = vcu_sat_i16(split.isg_dNm);
+    out->eng_trq_dNm = vcu_sat_i16(split.eng_dNm);
+    out->eng_spd_req_rpm = vcu_sat_u16(split.apu_spd_rpm);
+    out->brk_fric_daNm = vcu_sat_u16(vcu_muldiv(split.brk_fric_shaft_dNm, VCU_MAP_FINAL_DRIVE_X100, 10000));
+    out->eng_on = split.eng_on;
+    out->clutch_closed = v->clutch_closed;
+    out->energy_mode = v->energy_mode;
+    out->work_mode = split.work_mode;
+    out->series_sub = split.series_sub;
+    out->fault_flags = faults;
+    out->soc_used_c01pct = soc;
+    out->td_dNm = td;
+    v->last_out = *out;
+}
+
+uint32_t vcu_sizeof_ctx(void) { return (uint32_t)sizeof(vcu_t); }
+uint32_t vcu_sizeof_inputs(void) { return (uint32_t)sizeof(vcu_inputs_t); }
+uint32_t vcu_sizeof_outputs(void) { return (uint32_t)sizeof(vcu_outputs_t); }
+uint32_t vcu_sizeof_calib(void) { return (uint32_t)sizeof(vcu_calib_t); }
+const vcu_calib_t *vcu_calib_defaults(void) { return &vcu_calib_default; }

@@ -1,0 +1,342 @@
+"""ctypes binding to the controller core (libvcu.so, built by `make build`).
+
+The one place where physical units meet the firmware's fixed-point signals: `Inputs`
+and `Outputs` are in physical units; `RawInputs`/`RawOutputs` mirror the C structs.
+The struct mirrors are checked against the library's own sizeof at load time.
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import os
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_LIB = ROOT / "build" / "host" / "libvcu.so"
+
+
+class BindingError(RuntimeError):
+    """The controller library is missing or does not match this binding."""
+
+
+class EnergyMode(IntEnum):
+    EV = 0
+    CD = 1
+    CS = 2
+
+
+class WorkMode(IntEnum):
+    SAFE = 0
+    PURE_ELECTRIC = 1
+    REGEN_LOW = 2
+    SERIES = 3
+    REGEN_HIGH = 4
+    ENGINE_DIRECT = 5
+    ENGINE_DIRECT_CHARGE = 6
+    PARALLEL = 7
+    FRICTION_BRAKE = 8
+
+
+class SeriesSub(IntEnum):
+    NONE = 0
+    APU_DIRECT = 1
+    APU_CHARGE = 2
+    APU_PLUS_BATT = 3
+
+
+class Src(IntEnum):
+    PEDAL = 1 << 0
+    SPEED = 1 << 1
+    TM = 1 << 2
+    TM_LIM = 1 << 3
+    ISG = 1 << 4
+    ISG_LIM = 1 << 5
+    ENG = 1 << 6
+    BMS = 1 << 7
+    BMS_LIM = 1 << 8
+
+
+SRC_ALL = 0x1FF
+
+
+class Fault(IntEnum):
+    PEDAL_LOST = 1 << 0
+    SPEED_LOST = 1 << 1
+    TM_LOST = 1 << 2
+    TM_LIM_LOST = 1 << 3
+    ISG_LOST = 1 << 4
+    ISG_LIM_LOST = 1 << 5
+    ENG_LOST = 1 << 6
+    BMS_LOST = 1 << 7
+    BMS_LIM_LOST = 1 << 8
+    PEDAL_BOTH = 1 << 9
+    SOC_JUMP = 1 << 10
+    SPEED_IMPLAUSIBLE = 1 << 11
+    SIGNAL_RANGE = 1 << 12
+    SAFE_STOP = 1 << 15
+
+
+class RawInputs(C.Structure):
+    _fields_ = [
+        ("valid", C.c_uint16),
+        ("acc_pedal_pml", C.c_uint16),
+        ("brk_pedal_pml", C.c_uint16),
+        ("charge_event", C.c_uint8),
+        ("veh_spd_c01kmh", C.c_uint16),
+        ("tm_spd_rpm", C.c_int16),
+        ("eng_spd_rpm", C.c_int16),
+        ("tm_trq_mot_max_dNm", C.c_uint16),
+        ("tm_trq_gen_max_dNm", C.c_uint16),
+        ("isg_trq_mot_max_dNm", C.c_uint16),
+        ("isg_trq_gen_max_dNm", C.c_uint16),
+        ("soc_c01pct", C.c_uint16),
+        ("p_dis_max_hW", C.c_uint16),
+        ("p_chg_max_hW", C.c_uint16),
+    ]
+
+
+class RawOutputs(C.Structure):
+    _fields_ = [
+        ("tm_trq_dNm", C.c_int16),
+        ("isg_trq_dNm", C.c_int16),
+        ("eng_trq_dNm", C.c_int16),
+        ("eng_spd_req_rpm", C.c_uint16),
+        ("brk_fric_daNm", C.c_uint16),
+        ("eng_on", C.c_uint8),
+        ("clutch_closed", C.c_uint8),
+        ("energy_mode", C.c_uint8),
+        ("work_mode", C.c_uint8),
+        ("series_sub", C.c_uint8),
+        ("fault_flags", C.c_uint16),
+        ("soc_used_c01pct", C.c_uint16),
+        ("td_dNm", C.c_int32),
+    ]
+
+
+class RawCalib(C.Structure):
+    """Mirror of vcu_calib_t (firmware/vcu_c/core/vcu_calib.h), same order."""
+
+    _fields_ = [
+        ("soc_cd_c01pct", C.c_uint16),
+        ("soc_cs_c01pct", C.c_uint16),
+        ("soc_cs_margin_c01pct", C.c_uint16),
+        ("v_clutch_on_c01kmh", C.c_uint16),
+        ("v_clutch_off_c01kmh", C.c_uint16),
+        ("v_clutch_regen_min_c01kmh", C.c_uint16),
+        ("eng_spd_min_rpm", C.c_int16),
+        ("eng_spd_max_rpm", C.c_int16),
+        ("brk_trq_max_Nm", C.c_int16),
+        ("pedal_deadband_pml", C.c_uint16),
+        ("td_slew_dNm_per_step", C.c_int16),
+        ("regen_v_min_c01kmh", C.c_uint16),
+        ("regen_v_full_c01kmh", C.c_uint16),
+        ("regen_pedal_fade_start_pml", C.c_uint16),
+        ("regen_pedal_fade_end_pml", C.c_uint16),
+        ("regen_trq_max_dNm", C.c_int16),
+        ("apu_pwr_min_hW", C.c_uint16),
+        ("apu_pwr_max_hW", C.c_uint16),
+        ("cs_charge_pwr_hW", C.c_uint16),
+        ("eta_elec_pct", C.c_uint8),
+        ("aux_pwr_hW", C.c_uint16),
+        ("rx_timeout_cycles", C.c_uint8),
+        ("e2e_max_counter_step", C.c_uint8),
+        ("e2e_fault_frames", C.c_uint8),
+        ("pedal_both_pml", C.c_uint16),
+        ("soc_jump_max_c01pct", C.c_uint16),
+        ("soc_jump_confirm_frames", C.c_uint8),
+        ("spd_plaus_c01kmh", C.c_uint16),
+        ("spd_plaus_steps", C.c_uint8),
+    ]
+
+
+class RawRxStats(C.Structure):
+    _fields_ = [("unknown_id", C.c_uint32), ("bad_length", C.c_uint32), ("bad_e2e", C.c_uint32)]
+
+
+class RawFrame(C.Structure):
+    _fields_ = [("id", C.c_uint16), ("dlc", C.c_uint8), ("data", C.c_uint8 * 8)]
+
+
+def _clip(x: float, lo: int, hi: int) -> int:
+    return lo if x < lo else hi if x > hi else int(round(x))
+
+
+@dataclass
+class Inputs:
+    """Controller inputs in physical units (defaults: healthy, generous limits)."""
+
+    soc_pct: float = 50.0
+    veh_spd_kmh: float = 0.0
+    tm_spd_rpm: float = 0.0
+    acc_pedal_pct: float = 0.0
+    brk_pedal_pct: float = 0.0
+    charge_event: bool = False
+    eng_spd_rpm: float = 0.0
+    tm_trq_mot_max_Nm: float = 3000.0
+    tm_trq_gen_max_Nm: float = 3000.0
+    isg_trq_mot_max_Nm: float = 3000.0
+    isg_trq_gen_max_Nm: float = 3000.0
+    p_dis_max_kW: float = 500.0
+    p_chg_max_kW: float = 500.0
+    valid: int = SRC_ALL
+
+    def to_raw(self, raw: RawInputs | None = None) -> RawInputs:
+        r = raw if raw is not None else RawInputs()
+        r.valid = self.valid & 0xFFFF
+        r.acc_pedal_pml = _clip(self.acc_pedal_pct * 10, 0, 0xFFFF)
+        r.brk_pedal_pml = _clip(self.brk_pedal_pct * 10, 0, 0xFFFF)
+        r.charge_event = 1 if self.charge_event else 0
+        r.veh_spd_c01kmh = _clip(self.veh_spd_kmh * 100, 0, 0xFFFF)
+        r.tm_spd_rpm = _clip(self.tm_spd_rpm, -32768, 32767)
+        r.eng_spd_rpm = _clip(self.eng_spd_rpm, -32768, 32767)
+        r.tm_trq_mot_max_dNm = _clip(self.tm_trq_mot_max_Nm * 10, 0, 0xFFFF)
+        r.tm_trq_gen_max_dNm = _clip(self.tm_trq_gen_max_Nm * 10, 0, 0xFFFF)
+        r.isg_trq_mot_max_dNm = _clip(self.isg_trq_mot_max_Nm * 10, 0, 0xFFFF)
+        r.isg_trq_gen_max_dNm = _clip(self.isg_trq_gen_max_Nm * 10, 0, 0xFFFF)
+        r.soc_c01pct = _clip(self.soc_pct * 100, 0, 0xFFFF)
+        r.p_dis_max_hW = _clip(self.p_dis_max_kW * 10, 0, 0xFFFF)
+        r.p_chg_max_hW = _clip(self.p_chg_max_kW * 10, 0, 0xFFFF)
+        return r
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Controller commands in physical units (torques signed, motoring positive)."""
+
+    tm_trq_Nm: float
+    isg_trq_Nm: float
+    eng_trq_Nm: float
+    eng_spd_req_rpm: int
+    brk_fric_wheel_Nm: float
+    eng_on: bool
+    clutch_closed: bool
+    energy_mode: EnergyMode
+    work_mode: WorkMode
+    series_sub: SeriesSub
+    fault_flags: int
+    soc_used_pct: float
+    td_Nm: float
+
+    @classmethod
+    def from_raw(cls, r: RawOutputs) -> Outputs:
+        return cls(
+            tm_trq_Nm=r.tm_trq_dNm / 10,
+            isg_trq_Nm=r.isg_trq_dNm / 10,
+            eng_trq_Nm=r.eng_trq_dNm / 10,
+            eng_spd_req_rpm=r.eng_spd_req_rpm,
+            brk_fric_wheel_Nm=r.brk_fric_daNm * 10.0,
+            eng_on=bool(r.eng_on),
+            clutch_closed=bool(r.clutch_closed),
+            energy_mode=EnergyMode(r.energy_mode),
+            work_mode=WorkMode(r.work_mode),
+            series_sub=SeriesSub(r.series_sub),
+            fault_flags=r.fault_flags,
+            soc_used_pct=r.soc_used_c01pct / 100,
+            td_Nm=r.td_dNm / 10,
+        )
+
+
+def raw_fields(s: C.Structure) -> dict[str, int]:
+    return {name: getattr(s, name) for name, _ in s._fields_}
+
+
+def load_library(path: Path | str | None = None) -> C.CDLL:
+    lib_path = Path(path or os.environ.get("PYHIL_LIBVCU") or DEFAULT_LIB)
+    if not lib_path.is_file():
+        raise BindingError(f"{lib_path}: controller library not built; run `make build`")
+    lib = C.CDLL(str(lib_path))
+    for fn in ("vcu_sizeof_ctx", "vcu_sizeof_inputs", "vcu_sizeof_outputs", "vcu_sizeof_calib"):
+        getattr(lib, fn).restype = C.c_uint32
+        getattr(lib, fn).argtypes = []
+    for name, mirror in (("inputs", RawInputs), ("outputs", RawOutputs), ("calib", RawCalib)):
+        size = getattr(lib, f"vcu_sizeof_{name}")()
+        if size != C.sizeof(mirror):
+            raise BindingError(
+                f"{lib_path}: vcu_{name}_t is {size} bytes, the binding's mirror "
+                f"{C.sizeof(mirror)}: rebuild (`make build`) or update pyhil/binding.py"
+            )
+    lib.vcu_init.argtypes = [C.c_void_p, C.c_void_p]
+    lib.vcu_init.restype = None
+    lib.vcu_step.argtypes = [C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+    lib.vcu_step.restype = None
+    lib.vcu_rx_frame.argtypes = [C.c_void_p, C.c_uint32, C.c_char_p, C.c_uint8]
+    lib.vcu_rx_frame.restype = None
+    lib.vcu_task_10ms.argtypes = [C.c_void_p]
+    lib.vcu_task_10ms.restype = None
+    lib.vcu_tx_pop.argtypes = [C.c_void_p, C.POINTER(RawFrame)]
+    lib.vcu_tx_pop.restype = C.c_uint8
+    lib.vcu_rx_stats.argtypes = [C.c_void_p, C.POINTER(RawRxStats)]
+    lib.vcu_rx_stats.restype = None
+    lib.vcu_last_outputs.argtypes = [C.c_void_p, C.POINTER(RawOutputs)]
+    lib.vcu_last_outputs.restype = None
+    lib.vcu_calib_defaults.argtypes = []
+    lib.vcu_calib_defaults.restype = C.POINTER(RawCalib)
+    return lib
+
+
+class Vcu:
+    """One controller instance. Not thread-safe; each instance owns its state."""
+
+    def __init__(self, lib: C.CDLL | None = None, calib: RawCalib | None = None) -> None:
+        self._lib = lib if lib is not None else load_library()
+        self._ctx = C.create_string_buffer(self._lib.vcu_sizeof_ctx())
+        self.calib = RawCalib()
+        C.memmove(C.byref(self.calib), self._lib.vcu_calib_defaults(), C.sizeof(RawCalib))
+        if calib is not None:
+            C.memmove(C.byref(self.calib), C.byref(calib), C.sizeof(RawCalib))
+        self._raw_in = RawInputs()
+        self._raw_out = RawOutputs()
+        self._frame = RawFrame()
+        self.reset()
+
+    @staticmethod
+    def default_calib(lib: C.CDLL | None = None) -> RawCalib:
+        lib = lib if lib is not None else load_library()
+        out = RawCalib()
+        C.memmove(C.byref(out), lib.vcu_calib_defaults(), C.sizeof(RawCalib))
+        return out
+
+    def reset(self) -> None:
+        self._lib.vcu_init(self._ctx, C.byref(self.calib))
+
+    def step_raw(self, raw: RawInputs) -> RawOutputs:
+        self._lib.vcu_step(self._ctx, C.byref(raw), C.byref(self._raw_out))
+        return self._raw_out
+
+    def step(self, inputs: Inputs) -> Outputs:
+        return Outputs.from_raw(self.step_raw(inputs.to_raw(self._raw_in)))
+
+    def rx_frame(self, frame_id: int, data: bytes) -> None:
+        self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data))
+
+    def task_10ms(self) -> list[tuple[int, bytes]]:
+        """Run the 10 ms task; return the frames it sends as (id, payload)."""
+        self._lib.vcu_task_10ms(self._ctx)
+        out = []
+        while self._lib.vcu_tx_pop(self._ctx, C.byref(self._frame)):
+            out.append((self._frame.id, bytes(self._frame.data[: self._frame.dlc])))
+        return out
+
+
+    def rx_stats(self) -> dict[str, int]:
+        stats = RawRxStats()
+        self._lib.vcu_rx_stats(self._ctx, C.byref(stats))
+        return raw_fields(stats)
+
+    def last_outputs(self) -> Outputs:
+        raw = RawOutputs()
+        self._lib.vcu_last_outputs(self._ctx, C.byref(raw))
+        return Outputs.from_raw(raw)
+
+
+def calib_field_names() -> list[str]:
+    return [f[0] for f in RawCalib._fields_]
+
+
+__all__ = [
+    "BindingError", "EnergyMode", "Fault", "Inputs", "Outputs", "RawCalib", "RawInputs",
+    "RawOutputs", "SeriesSub", "Src", "SRC_ALL", "Vcu", "WorkMode", "calib_field_names",
+    "load_library", "raw_fields",
+]

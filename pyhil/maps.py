@@ -1,0 +1,279 @@
+"""Component maps read from pyhil/data, scaled to the paper's bus.
+
+This is the one place that reads the data files: the plant models and the firmware
+table generator (pyhil.codegen.tables) both build on it, so the controller's tables and
+the simulated components can never disagree about the source data or its scaling.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .params import Params
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+
+class DataFileError(ValueError):
+    """A data file is missing or malformed; the message names the file and line."""
+
+
+def read_csv_columns(
+    path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
+    """Read named numeric columns; empty cells in `optional` columns become NaN."""
+    if not path.is_file():
+        raise DataFileError(f"{path}: file not found")
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            missing = [c for c in columns + optional if c not in header]
+            if missing:
+                raise DataFileError(f"{path}:1: missing column(s) {', '.join(missing)}")
+            out: dict[str, list[float]] = {c: [] for c in columns + optional}
+            for row in reader:
+                line = reader.line_num
+                for c in columns + optional:
+                    text = (row.get(c) or "").strip()
+                    if text == "" and c in optional:
+                        out[c].append(math.nan)
+                        continue
+                    try:
+                        value = float(text)
+                    except ValueError:
+                        raise DataFileError(
+                            f"{path}:{line}: column {c!r}: not a number: {text!r}"
+                        ) from None
+                    if not math.isfinite(value):
+                        raise DataFileError(f"{path}:{line}: column {c!r}: not finite")
+                    out[c].append(value)
+    except UnicodeDecodeError as exc:
+        raise DataFileError(f"{path}: not a text CSV file ({exc.reason})") from None
+    if not out[columns[0]]:
+        raise DataFileError(f"{path}: no data rows")
+    return {c: np.asarray(v, dtype=float) for c, v in out.items()}
+
+
+def _require_increasing(path: Path, name: str, values: np.ndarray) -> None:
+    bad = np.nonzero(np.diff(values) <= 0)[0]
+    if bad.size:
+        # +2: header line plus 1-based rows; report the row that breaks the order.
+        raise DataFileError(
+            f"{path}:{int(bad[0]) + 3}: column {name!r} must increase strictly"
+        )
+
+
+def _grid(path: Path, x: np.ndarray, y: np.ndarray, z: np.ndarray, names: tuple[str, str]):
+    """Turn long-format (x, y, z) rows into axes and a full 2-D table z[ix, iy]."""
+    xs, ys = np.unique(x), np.unique(y)
+    table = np.full((xs.size, ys.size), np.nan)
+    ix, iy = np.searchsorted(xs, x), np.searchsorted(ys, y)
+    table[ix, iy] = z
+    if np.isnan(table).any():
+        i, j = np.argwhere(np.isnan(table))[0]
+        raise DataFileError(
+            f"{path}: map is not a full grid: no row for {names[0]}={xs[i]:g}, "
+            f"{names[1]}={ys[j]:g}"
+        )
+    return xs, ys, table
+
+
+@dataclass(frozen=True)
+class EngineMap:
+    """Diesel engine, scaled to the paper's 147 kW (torque axis scaled)."""
+
+    speed_rpm: np.ndarray  # BSFC map speed axis
+    torque_Nm: np.ndarray  # BSFC map torque axis
+    bsfc_g_per_kWh: np.ndarray  # [speed, torque]
+    full_load_speed_rpm: np.ndarray
+    full_load_torque_Nm: np.ndarray
+
+    def full_load(self, n_rpm: float) -> float:
+        lo, hi = self.full_load_speed_rpm[0], self.full_load_speed_rpm[-1]
+        if n_rpm < lo or n_rpm > hi:
+            return 0.0
+        return float(np.interp(n_rpm, self.full_load_speed_rpm, self.full_load_torque_Nm))
+
+    def bsfc(self, n_rpm: float, t_Nm: float) -> float:
+        """Bilinear BSFC, clamped to the map's axes."""
+        n = min(max(n_rpm, self.speed_rpm[0]), self.speed_rpm[-1])
+        t = min(max(t_Nm, self.torque_Nm[0]), self.torque_Nm[-1])
+        i = int(min(np.searchsorted(self.speed_rpm, n, side="right") - 1, self.speed_rpm.size - 2))
+        j = int(min(np.searchsorted(self.torque_Nm, t, side="right") - 1, self.torque_Nm.size - 2))
+        fx = (n - self.speed_rpm[i]) / (self.speed_rpm[i + 1] - self.speed_rpm[i])
+        fy = (t - self.torque_Nm[j]) / (self.torque_Nm[j + 1] - self.torque_Nm[j])
+        b = self.bsfc_g_per_kWh
+        return float(
+            b[i, j] * (1 - fx) * (1 - fy)
+            + b[i + 1, j] * fx * (1 - fy)
+            + b[i, j + 1] * (1 - fx) * fy
+            + b[i + 1, j + 1] * fx * fy
+        )
+
+
+def load_engine(params: Params, data_dir: Path = DATA_DIR) -> EngineMap:
+    k = params.scaling.engine_torque_scale
+    p_map = data_dir / "engine_advisor_FC_CI205_ddc_s50_bsfc_map.csv"
+    m = read_csv_columns(p_map, ("engine_speed_rpm", "torque_Nm", "bsfc_g_per_kWh"))
+    if (m["bsfc_g_per_kWh"] <= 0).any():
+        raise DataFileError(f"{p_map}: bsfc_g_per_kWh must be positive")
+    xs, ys, table = _grid(
+        p_map, m["engine_speed_rpm"], m["torque_Nm"], m["bsfc_g_per_kWh"], ("speed", "torque")
+    )
+    p_fl = data_dir / "engine_advisor_FC_CI205_ddc_s50_max_torque.csv"
+    fl = read_csv_columns(p_fl, ("engine_speed_rpm", "max_torque_Nm_derived"))
+    _require_increasing(p_fl, "engine_speed_rpm", fl["engine_speed_rpm"])
+    return EngineMap(xs, ys * k, table, fl["engine_speed_rpm"], fl["max_torque_Nm_derived"] * k)
+
+
+@dataclass(frozen=True)
+class MotorMap:
+    """A PM machine scaled in speed and torque; efficiency mirrored for generating."""
+
+    name: str
+    speed_rpm: np.ndarray
+    torque_Nm: np.ndarray
+    efficiency: np.ndarray  # [speed, torque], motoring quadrant
+    max_speed_rpm: np.ndarray
+    max_torque_Nm: np.ndarray
+    rated_kW: float
+
+    def max_torque(self, n_rpm: float) -> float:
+        n = abs(n_rpm)
+        if n > self.max_speed_rpm[-1]:
+            return 0.0
+        return float(np.interp(n, self.max_speed_rpm, self.max_torque_Nm))
+
+
+def load_motor(which: str, params: Params, data_dir: Path = DATA_DIR) -> MotorMap:
+    """`which` is "tm" (drive motor, UQM PM100) or "isg" (PM58)."""
+    s = params.scaling
+    if which == "tm":
+        eff_file, lim_file = "motor_advisor_MC_PM100_UQM_efficiency_map.csv", (
+            "motor_advisor_MC_PM100_UQM_torque_limits.csv"
+        )
+        lim_col, ks, kt, rated = "peak_torque_Nm", s.tm_speed_scale, s.tm_torque_scale, s.tm_rated_kW
+    elif which == "isg":
+        eff_file, lim_file = "motor_advisor_MC_PM58_efficiency_map.csv", (
+            "motor_advisor_MC_PM58_max_torque.csv"
+        )
+        lim_col, ks, kt, rated = "max_torque_Nm", s.isg_speed_scale, s.isg_torque_scale, s.isg_rated_kW
+    else:
+        raise ValueError(f"unknown motor {which!r}")
+    p_eff = data_dir / eff_file
+    e = read_csv_columns(p_eff, ("speed_rpm", "torque_Nm", "efficiency_fraction"))
+    if ((e["efficiency_fraction"] <= 0) | (e["efficiency_fraction"] > 1)).any():
+        raise DataFileError(f"{p_eff}: efficiency_fraction must be in (0, 1]")
+    xs, ys, table = _grid(p_eff, e["speed_rpm"], e["torque_Nm"], e["efficiency_fraction"], ("speed", "torque"))
+    p_lim = data_dir / lim_file
+    lim = read_csv_columns(p_lim, ("speed_rpm", lim_col))
+    _require_increasing(p_lim, "speed_rpm", lim["speed_rpm"])
+    return MotorMap(which, xs * ks, ys * kt, table, lim["speed_rpm"] * ks, lim[lim_col] * kt, rated)
+
+
+@dataclass(frozen=True)
+class CellData:
+    """A123 LFP cell: OCV and 1-s pulse resistance versus SoC (fraction)."""
+
+    ocv_soc: np.ndarray
+    ocv_V: np.ndarray
+    r_soc: np.ndarray
+    r_dis_ohm: np.ndarray
+    r_chg_ohm: np.ndarray
+    capacity_Ah: float = 2.0726  # measured at C/30 (SOURCES.md)
+
+
+def load_cell(data_dir: Path = DATA_DIR) -> CellData:
+    p_ocv = data_dir / "battery_lfp_a123_26650_ocv_25C.csv"
+    o = read_csv_columns(p_ocv, ("soc_fraction", "ocv_estimate_V"))
+    _require_increasing(p_ocv, "soc_fraction", o["soc_fraction"])
+    p_r = data_dir / "battery_lfp_a123_26650_resistance_1s_25C.csv"
+    r = read_csv_columns(
+        p_r, ("soc_center",), optional=("r_discharge_1s_median_ohm", "r_charge_1s_median_ohm")
+    )
+    ok = ~(np.isnan(r["r_discharge_1s_median_ohm"]) | np.isnan(r["r_charge_1s_median_ohm"]))
+    if ok.sum() < 2:
+        raise DataFileError(f"{p_r}: fewer than two SoC bins with both resistances")
+    return CellData(
+        o["soc_fraction"], o["ocv_estimate_V"], r["soc_center"][ok],
+        r["r_discharge_1s_median_ohm"][ok], r["r_charge_1s_median_ohm"][ok],
+    )
+
+
+@dataclass(frozen=True)
+class OptimalArea:
+    """Engine optimal work area [Te_min(n), Te_max(n)] (paper section 4, Fig. 7)."""
+
+    speed_rpm: np.ndarray
+    te_min_Nm: np.ndarray  # the BSFC contour (230 g/kWh by default)
+    te_max_Nm: np.ndarray  # the optimal (minimum-BSFC) curve
+
+
+def optimal_area(engine: EngineMap, params: Params) -> OptimalArea:
+    """Derive both boundaries per map speed by fine linear interpolation along torque."""
+    contour = params.engine_area.bsfc_contour_g_per_kWh
+    band = params.engine_area.optimum_band_g_per_kWh
+    t_fine = np.linspace(engine.torque_Nm[0], engine.torque_Nm[-1], 2001)
+    te_min, te_max = [], []
+    for i, n in enumerate(engine.speed_rpm):
+        b = np.interp(t_fine, engine.torque_Nm, engine.bsfc_g_per_kWh[i])
+        t_cap = engine.full_load(n)
+        b = np.where(t_fine <= t_cap, b, np.inf)
+        below = np.nonzero(b <= contour)[0]
+        if below.size == 0:
+            raise DataFileError(f"engine map: no point at {n:g} rpm reaches {contour:g} g/kWh")
+        t_lo = t_fine[below[0]]
+        t_hi = t_fine[np.nonzero(b <= b.min() + band)[0][0]]
+        te_min.append(t_lo)
+        te_max.append(max(t_hi, t_lo))
+    return OptimalArea(engine.speed_rpm.copy(), np.asarray(te_min), np.asarray(te_max))
+
+
+@dataclass(frozen=True)
+class ApuLine:
+    """Series-mode operating line: for each APU electric power, the engine point of
+    least fuel inside the optimal area and within the ISG's torque."""
+
+    power_kW: np.ndarray  # electric power at the ISG terminals
+    speed_rpm: np.ndarray
+    torque_Nm: np.ndarray  # engine torque (= minus ISG torque)
+
+
+def isg_efficiency(isg: MotorMap, n_rpm: float, t_Nm: float) -> float:
+    n = min(max(abs(n_rpm), isg.speed_rpm[0]), isg.speed_rpm[-1])
+    t = min(max(abs(t_Nm), isg.torque_Nm[0]), isg.torque_Nm[-1])
+    i = int(np.argmin(np.abs(isg.speed_rpm - n)))
+    return float(np.interp(t, isg.torque_Nm, isg.efficiency[i]))
+
+
+def apu_line(
+    engine: EngineMap, isg: MotorMap, area: OptimalArea, p_min_kW: float, p_max_kW: float, points: int = 9
+) -> ApuLine:
+    speeds = np.arange(area.speed_rpm[0], area.speed_rpm[-1] + 1.0, 25.0)
+    p_out, n_out, t_out = [], [], []
+    for p_kw in np.linspace(p_min_kW, p_max_kW, points):
+        best: tuple[float, float, float] | None = None
+        for n in speeds:
+            w = n * math.pi / 30.0
+            lo = float(np.interp(n, area.speed_rpm, area.te_min_Nm))
+            hi = float(np.interp(n, area.speed_rpm, area.te_max_Nm))
+            # Iterate the electric/mechanical split once: efficiency depends on torque.
+            t = p_kw * 1e3 / w / 0.9
+            t = p_kw * 1e3 / w / isg_efficiency(isg, n, t)
+            if t < lo or t > hi or t > isg.max_torque(n):
+                continue
+            fuel = engine.bsfc(n, t) * t * w
+            if best is None or fuel < best[0]:
+                best = (fuel, n, t)
+        if best is None:
+            raise DataFileError(f"no APU operating point for {p_kw:.1f} kW inside the optimal area")
+        p_out.append(p_kw)
+        n_out.append(best[1])
+        t_out.append(best[2])
+    return ApuLine(np.asarray(p_out), np.asarray(n_out), np.asarray(t_out))
