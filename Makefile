@@ -31,11 +31,11 @@ cross: setup ## build the core for Cortex-M4 and M0+ (arm-none-eabi), print size
 	@command -v arm-none-eabi-gcc >/dev/null || { echo "cross: arm-none-eabi-gcc missing: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi" >&2; exit 1; }
 	@for cpu in cortex-m4 cortex-m0plus; do \
 	  cmake -S firmware -B $(BUILD)/$$cpu -DCMAKE_TOOLCHAIN_FILE=cmake/arm-none-eabi.cmake \
-	    -DVCU_CPU=$$cpu -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null && \
+	    -DVCU_CPU=$$cpu --no-warn-unused-cli -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null && \
 	  { cmake --build $(BUILD)/$$cpu -j2 >$(BUILD)/$$cpu.log 2>&1 || { cat $(BUILD)/$$cpu.log; exit 1; }; } && \
-	  grep check_core $(BUILD)/$$cpu.log && \
-	  echo "$$cpu (text = flash code+const, data+bss = RAM):"; \
-	  arm-none-eabi-size -t $(BUILD)/$$cpu/libvcu_core.a | tail -1; \
+	  { grep check_core $(BUILD)/$$cpu.log || true; } && \
+	  echo "$$cpu core (text = flash: code + const tables; data + bss = RAM; the vcu_t is the caller's):"; echo "   text    data     bss"; \
+	  arm-none-eabi-size -t $(BUILD)/$$cpu/libvcu_core.a | tail -1 | awk '{printf "%7d %7d %7d\n", $$1, $$2, $$3}'; \
 	done
 
 lint: setup ## ruff on Python, cppcheck on the firmware core

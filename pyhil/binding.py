@@ -305,6 +305,9 @@ class Vcu:
         self._lib.vcu_step(self._ctx, C.byref(raw), C.byref(self._raw_out))
         return self._raw_out
 
+    def last_raw_outputs(self) -> RawOutputs:
+        return self._raw_out
+
     def step(self, inputs: Inputs) -> Outputs:
         return Outputs.from_raw(self.step_raw(inputs.to_raw(self._raw_in)))
 
