@@ -75,7 +75,7 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
         return t->y[last];
     }
     uint32_t i = 1u;
-    while (x > t->x[i]) { /* tables are short (< 32 points): a scan is cheapest */
+    while (x > t->x[i]) { /* tables are short (<= 48 points): a scan is cheap */
         i++;
     }
     const int32_t x0 = t->x[i - 1u];
