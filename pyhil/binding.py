@@ -339,7 +339,20 @@ def calib_field_names() -> list[str]:
 
 
 __all__ = [
-    "BindingError", "EnergyMode", "Fault", "Inputs", "Outputs", "RawCalib", "RawInputs",
-    "RawOutputs", "SeriesSub", "Src", "SRC_ALL", "Vcu", "WorkMode", "calib_field_names",
-    "load_library", "raw_fields",
+    "SRC_ALL",
+    "BindingError",
+    "EnergyMode",
+    "Fault",
+    "Inputs",
+    "Outputs",
+    "RawCalib",
+    "RawInputs",
+    "RawOutputs",
+    "SeriesSub",
+    "Src",
+    "Vcu",
+    "WorkMode",
+    "calib_field_names",
+    "load_library",
+    "raw_fields",
 ]

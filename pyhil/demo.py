@@ -90,6 +90,7 @@ def run(record: Path | None = None, outputs: Path | None = None, echo=print) -> 
     prev: Outputs | None = None
     current: Phase | None = None
     last: Outputs | None = None
+    last_v = 0.0
     raw = RawInputs()
     t = 0.0
     echo(f"{'t [s]':>6}  {'SoC %':>5} {'v km/h':>6}  decision")

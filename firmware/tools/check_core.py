@@ -89,7 +89,7 @@ def main() -> int:
             errors.append(f"the core calls {sym}: it may call nothing of the OS, libc or heap")
     if args.ci_dir is not None:
         graph = call_graph(args.ci_dir)
-        if not graph and any(args.ci_dir.rglob("*.o")):
+        if not any(args.ci_dir.rglob("*.ci")):
             errors.append(f"no call-graph files (*.ci) under {args.ci_dir}: build with -fcallgraph-info")
         cycle = find_cycle(graph)
         if cycle:

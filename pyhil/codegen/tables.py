@@ -13,12 +13,14 @@ Tables (integer, x strictly increasing, clamped at the ends):
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from ..maps import (
+    DATA_DIR,
     DataFileError,
     apu_line,
     load_engine,
@@ -39,11 +41,11 @@ APU_P_MAX_KW = 45.0
 MAX_POINTS = 48  # the source curves' own breakpoints: no thinning, no overshoot
 
 
-def build_tables(params: Params) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    eng = load_engine(params)
+def build_tables(params: Params, data_dir: Path = DATA_DIR) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    eng = load_engine(params, data_dir)
     area = optimal_area(eng, params)
-    tm = load_motor("tm", params)
-    isg = load_motor("isg", params)
+    tm = load_motor("tm", params, data_dir)
+    isg = load_motor("isg", params, data_dir)
     apu = apu_line(eng, isg, area, APU_P_MIN_KW, APU_P_MAX_KW)
     return {
         "eng_te_max": (area.speed_rpm, area.te_max_Nm * 10),
@@ -68,7 +70,7 @@ def render(tables: dict[str, tuple[np.ndarray, np.ndarray]], params: Params) -> 
     c = [BANNER, '#include "vcu_maps_gen.h"\n\n']
     for name, (x, y) in tables.items():
         xi, yi = to_int16(name, x), to_int16(name, y)
-        if len(xi) > MAX_POINTS or any(b <= a for a, b in zip(xi, xi[1:])):
+        if len(xi) > MAX_POINTS or any(b <= a for a, b in itertools.pairwise(xi)):
             raise DataFileError(f"table {name}: x must increase strictly, at most {MAX_POINTS} points")
         h.append(f"extern const vcu_lut_t vcu_map_{name};\n")
         c.append(f"static const int16_t {name}_x[{len(xi)}] = {{{', '.join(map(str, xi))}}};\n")
@@ -89,10 +91,11 @@ def render(tables: dict[str, tuple[np.ndarray, np.ndarray]], params: Params) -> 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="generate the firmware lookup tables")
     ap.add_argument("--check", action="store_true", help="fail if the committed files are stale")
+    ap.add_argument("--data-dir", type=Path, default=DATA_DIR, help="component data (default: pyhil/data)")
     args = ap.parse_args(argv)
     params = Params()
     try:
-        files = render(build_tables(params), params)
+        files = render(build_tables(params, args.data_dir), params)
     except DataFileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

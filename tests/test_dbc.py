@@ -1,0 +1,57 @@
+"""The CAN database: loads cleanly, follows the bus rules, keeps the load under 30 %."""
+
+from __future__ import annotations
+
+import logging
+import warnings
+
+import cantools
+
+from pyhil.busload import frame_bits, periodic_load, worst_case_bits
+from pyhil.dbc import DEFAULT_DBC, is_e2e, load_dbc
+
+
+def test_loads_without_warnings(caplog):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with caplog.at_level(logging.WARNING):
+            db = cantools.database.load_file(str(DEFAULT_DBC), strict=True)
+    assert not caplog.records
+    assert db.buses and db.buses[0].baudrate == 500_000
+
+
+def test_every_message_periodic_and_11_bit():
+    db = load_dbc()
+    for m in db.messages:
+        assert m.cycle_time and m.cycle_time > 0
+        assert not m.is_extended_frame and m.frame_id <= 0x7FF
+        for s in m.signals:
+            assert s.minimum is not None and s.maximum is not None, f"{m.name}.{s.name} range"
+
+
+def test_safety_relevant_frames_are_protected():
+    db = load_dbc()
+    protected = {m.name for m in db.messages if is_e2e(m)}
+    assert {"VCU_PtCmd", "VCU_AuxCmd", "DRV_Pedal", "CHS_Speed", "TMC_Status", "TMC_Limits",
+            "ISG_Status", "ISG_Limits", "ECU_Status", "BMS_Status", "BMS_Limits"} <= protected
+
+
+def test_ids_ordered_by_priority():
+    db = load_dbc()
+    ids = {m.name: m.frame_id for m in db.messages}
+    # Pacing first, then the controller's commands, driver inputs, then feedback, diagnostics last.
+    assert ids["RIG_Sync"] < ids["VCU_PtCmd"] < ids["DRV_Pedal"] < ids["TMC_Status"] < ids["VCU_Status"]
+
+
+def test_frame_bits_known_values():
+    # No stuffing possible in 0x55 payloads beyond the header/CRC; all-zero maximises it.
+    assert frame_bits(0x000, bytes(8)) <= worst_case_bits(8) == 135
+    assert 111 <= frame_bits(0x123, bytes([0x55] * 8)) <= 115
+    assert worst_case_bits(0) == 55
+
+
+def test_periodic_load_at_most_30_percent():
+    r = periodic_load()
+    assert r["load_worst_pct"] <= 30.0
+    assert r["load_zero_payload_pct"] <= r["load_worst_pct"]
+    assert r["load_worst_pct"] > 10.0, "the traffic is real, not empty"

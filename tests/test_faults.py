@@ -1,0 +1,244 @@
+"""One test per row of docs/faults.md, through the frame-level API: what is detected,
+how fast, and the reaction seen in the frames the controller sends."""
+
+from __future__ import annotations
+
+import pytest
+
+from pyhil.binding import EnergyMode, Fault, Vcu, WorkMode
+from pyhil.frames import FrameCodec
+from pyhil.params import Vehicle
+
+VEH = Vehicle()
+
+
+class Bench:
+    """The controller fed with every input frame each 10 ms (20 ms ones every other)."""
+
+    def __init__(self, lib, soc=50.0, v=50.0, acc=30.0, brk=0.0) -> None:
+        self.vcu = Vcu(lib)
+        self.codec = FrameCodec()
+        self.t_ms = 0
+        self.drop: set[str] = set()
+        self.override: dict[str, dict[str, float]] = {}
+        self.corrupt: set[str] = set()
+        self.freeze_counter: set[str] = set()
+        self.set(soc=soc, v=v, acc=acc, brk=brk)
+
+    def set(self, soc=None, v=None, acc=None, brk=None, tm_fault=0) -> None:
+        s = getattr(self, "state", {"soc": 50.0, "v": 50.0, "acc": 0.0, "brk": 0.0})
+        for k, val in (("soc", soc), ("v", v), ("acc", acc), ("brk", brk)):
+            if val is not None:
+                s[k] = val
+        s["tm_fault"] = tm_fault
+        self.state = s
+
+    def frames(self):
+        s = self.state
+        n = VEH.shaft_rpm_from_kmh(s["v"])
+        fast = {
+            "DRV_Pedal": {"acc_pedal_pml": s["acc"], "brk_pedal_pml": s["brk"]},
+            "CHS_Speed": {"veh_spd_c01kmh": s["v"]},
+            "TMC_Status": {"tm_spd_rpm": round(n), "tm_fault": s["tm_fault"]},
+            "ISG_Status": {},
+            "ECU_Status": {"eng_spd_rpm": round(n)},
+        }
+        slow = {
+            "TMC_Limits": {"tm_trq_mot_max_dNm": 2500, "tm_trq_gen_max_dNm": 2500},
+            "ISG_Limits": {"isg_trq_mot_max_dNm": 1000, "isg_trq_gen_max_dNm": 1000},
+            "BMS_Status": {"soc_c01pct": s["soc"], "pack_v_dV": 330},
+            "BMS_Limits": {"p_dis_max_hW": 150, "p_chg_max_hW": 100},
+        }
+        out = dict(fast)
+        if self.t_ms % 20 == 0:
+            out.update(slow)
+        return out
+
+    def step(self, n: int = 1):
+        sent = []
+        for _ in range(n):
+            for name, sig in self.frames().items():
+                if name in self.drop:
+                    continue
+                sig = {**sig, **self.override.get(name, {})}
+                counter = 7 if name in self.freeze_counter else None
+                fid, data = self.codec.encode(name, sig, counter=counter)
+                if name in self.corrupt:
+                    data = bytes([data[0] ^ 0x01]) + data[1:]
+                self.vcu.rx_frame(fid, data)
+            sent = self.vcu.task_10ms()
+            self.t_ms += 10
+        return self.decode(sent)
+
+    def decode(self, frames):
+        out = {}
+        for fid, data in frames:
+            out.update(self.codec.decode(fid, data))
+        out["faults"] = self.vcu.last_outputs().fault_flags
+        out["last"] = self.vcu.last_outputs()
+        return out
+
+
+@pytest.fixture
+def bench(lib):
+    b = Bench(lib)
+    b.step(30)  # healthy, CD, 50 km/h, clutch closed
+    return b
+
+
+def test_healthy_baseline(bench):
+    o = bench.step()
+    assert o["faults"] == 0
+    assert o["energy_mode"] == EnergyMode.CD and o["clutch_req"] == 1
+    assert o["eng_trq_req_dNm"] > 0
+
+
+def test_startup_without_frames_is_safe(lib):
+    vcu = Vcu(lib)
+    vcu.task_10ms()
+    o = vcu.last_outputs()
+    assert o.work_mode == WorkMode.SAFE and o.fault_flags & Fault.SAFE_STOP
+    assert o.tm_trq_Nm == o.eng_trq_Nm == o.isg_trq_Nm == 0
+
+
+def test_pedal_timeout_releases_accelerator_holds_brake(bench):
+    bench.set(acc=0, brk=10)
+    bench.step(20)
+    bench.drop.add("DRV_Pedal")
+    o = bench.step(2)  # two frames missed: within the 3-cycle timeout
+    assert not o["faults"] & Fault.PEDAL_LOST
+    o = bench.step(1)  # the third missed: lost, 30 ms after the frame was due
+    assert o["faults"] & Fault.PEDAL_LOST
+    assert o["last"].td_Nm == pytest.approx(-0.10 * 6700, abs=1), "brake held at its last value"
+    bench.set(acc=50, brk=0)
+    bench.drop.clear()
+    o = bench.step(1)
+    assert not o["faults"] & Fault.PEDAL_LOST, "recovers on the first good frame"
+
+
+def test_pedal_loss_while_driving_gives_no_drive_torque(bench):
+    bench.drop.add("DRV_Pedal")
+    o = bench.step(60)
+    assert o["last"].td_Nm == 0 and o["tm_trq_req_dNm"] <= 0 and o["eng_trq_req_dNm"] == 0
+
+
+@pytest.mark.parametrize("fault", ["corrupt", "freeze_counter"])
+def test_bad_checksum_or_counter(bench, fault):
+    getattr(bench, fault).add("DRV_Pedal")
+    o = bench.step(2)
+    assert not o["faults"] & Fault.PEDAL_LOST, "two bad frames are tolerated"
+    o = bench.step(1)
+    assert o["faults"] & Fault.PEDAL_LOST, "three consecutive bad frames: source lost"
+    assert bench.vcu.rx_stats()["bad_e2e"] >= 3
+
+
+def test_speed_lost_uses_motor_speed(bench):
+    bench.drop.add("CHS_Speed")
+    o = bench.step(10)
+    assert o["faults"] & Fault.SPEED_LOST
+    assert not o["faults"] & Fault.SAFE_STOP
+    assert o["clutch_req"] == 1, "speed from the motor keeps the high-speed modes"
+
+
+@pytest.mark.parametrize("how", ["drop", "tm_fault"])
+def test_drive_motor_lost_is_safe_stop(bench, how):
+    if how == "drop":
+        bench.drop.add("TMC_Status")
+    else:
+        bench.set(tm_fault=3)
+    o = bench.step(5)
+    assert o["faults"] & Fault.SAFE_STOP and o["work_mode"] == WorkMode.SAFE
+    assert o["tm_trq_req_dNm"] == o["eng_trq_req_dNm"] == o["isg_trq_req_dNm"] == 0
+    assert o["clutch_req"] == 0 and o["eng_on_req"] == 0
+
+
+def test_bms_lost_is_safe_stop(bench):
+    bench.drop.add("BMS_Status")
+    o = bench.step(7)  # 20 ms message: 60 ms timeout
+    assert o["faults"] & Fault.BMS_LOST and o["faults"] & Fault.SAFE_STOP
+    assert o["tm_trq_req_dNm"] == o["eng_trq_req_dNm"] == 0
+
+
+@pytest.mark.parametrize("msg", ["ISG_Status", "ECU_Status"])
+def test_engine_side_lost_is_electric_limp(bench, msg):
+    bench.drop.add(msg)
+    o = bench.step(5)
+    assert o["eng_trq_req_dNm"] == 0 and o["isg_trq_req_dNm"] == 0 and o["clutch_req"] == 0
+    assert o["tm_trq_req_dNm"] > 0, "the drive motor still drives"
+    assert not o["faults"] & Fault.SAFE_STOP
+
+
+def test_motor_limits_lost_means_no_motor_torque(bench):
+    bench.set(v=20, acc=30)
+    bench.drop.add("TMC_Limits")
+    o = bench.step(10)
+    assert o["faults"] & Fault.TM_LIM_LOST and o["tm_trq_req_dNm"] == 0
+
+
+def test_bms_limits_lost_means_no_battery_power(bench):
+    bench.set(v=20, acc=30)
+    bench.drop.add("BMS_Limits")
+    o = bench.step(10)
+    assert o["faults"] & Fault.BMS_LIM_LOST and o["tm_trq_req_dNm"] == 0
+
+
+def test_both_pedals_brake_overrides(bench):
+    bench.set(acc=60, brk=20)
+    o = bench.step(40)
+    assert o["faults"] & Fault.PEDAL_BOTH and o["last"].td_Nm < 0
+    bench.set(acc=60, brk=0)
+    o = bench.step(5)
+    assert o["last"].td_Nm <= 0, "override latched until the accelerator is released"
+    bench.set(acc=0)
+    bench.step(1)
+    bench.set(acc=60)
+    o = bench.step(20)
+    assert o["last"].td_Nm > 0 and not o["faults"] & Fault.PEDAL_BOTH
+
+
+def test_soc_jump_held_until_confirmed(bench):
+    bench.set(soc=20)  # a 30 % jump
+    o = bench.step(2)
+    assert o["faults"] & Fault.SOC_JUMP and o["last"].soc_used_pct == 50.0
+    assert o["energy_mode"] == EnergyMode.CD
+    o = bench.step(8)  # 20 ms frames: 5 consistent ones confirm the new value
+    assert o["last"].soc_used_pct == 20.0 and not o["faults"] & Fault.SOC_JUMP
+    assert o["energy_mode"] == EnergyMode.CS
+
+
+def test_soc_out_of_range_rejected(bench):
+    bench.override["BMS_Status"] = {"soc_c01pct": 250.0}
+    o = bench.step(4)
+    assert o["faults"] & Fault.SIGNAL_RANGE and o["last"].soc_used_pct == 50.0
+
+
+def test_pedal_out_of_range_clamped(lib):
+    b = Bench(lib, v=20, acc=0)
+    b.step(10)
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 102.3}  # raw 1023 > 1000
+    o = b.step(100)
+    assert o["faults"] & Fault.SIGNAL_RANGE
+    ttot = 13379 / 10  # drive motor peak torque at 20 km/h (609 rpm)
+    assert o["last"].td_Nm == pytest.approx(ttot, abs=1), "clamped to 100 %"
+
+
+def test_speed_implausible_opens_clutch(bench):
+    bench.override["CHS_Speed"] = {"veh_spd_c01kmh": 80.0}  # motor says 50 km/h
+    o = bench.step(9)
+    assert not o["faults"] & Fault.SPEED_IMPLAUSIBLE, "debounced over 100 ms"
+    o = bench.step(2)
+    assert o["faults"] & Fault.SPEED_IMPLAUSIBLE
+    assert o["clutch_req"] == 0 and o["eng_trq_req_dNm"] == 0
+
+
+def test_unknown_and_short_frames_are_counted_and_ignored(bench):
+    before = bench.step(1)
+    for fid, data in [(0x7FF, bytes(8)), (0x123, b"\x01"), (0x110, b"\x00\x00"), (0x100, bytes(8)),
+                      (0x230, bytes(9)[:7])]:
+        bench.vcu.rx_frame(fid, data)
+    stats = bench.vcu.rx_stats()
+    assert stats["unknown_id"] == 3  # 0x7FF, 0x123, and the VCU's own 0x100
+    assert stats["bad_length"] == 2
+    after = bench.step(1)
+    assert after["faults"] == before["faults"] == 0
+    assert after["eng_trq_req_dNm"] == before["eng_trq_req_dNm"]

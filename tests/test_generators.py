@@ -1,0 +1,85 @@
+"""Generated firmware files are current; bad inputs to the generators stop them with a
+message naming the file (and line)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pyhil.codegen import dbc_c, tables
+from pyhil.dbc import DEFAULT_DBC, DbcError, load_dbc
+from pyhil.maps import DATA_DIR
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("gen", [dbc_c, tables], ids=["codec", "tables"])
+def test_generated_files_are_current(gen):
+    assert gen.main(["--check"]) == 0, "run `make gen` and commit the result"
+
+
+def test_stale_file_is_detected(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(tables, "OUT_DIR", tmp_path)
+    params = tables.Params()
+    files = tables.render(tables.build_tables(params), params)
+    files = {tmp_path / p.name: text for p, text in files.items()}
+    for p, text in files.items():
+        p.write_text(text.replace("1200", "1201"))
+    from pyhil.codegen.common import write_or_check
+
+    assert write_or_check(files, check=True) == 1
+    assert "stale" in capsys.readouterr().err
+
+
+def corrupt_copy(tmp_path: Path, name: str, line_no: int, new_line: str) -> Path:
+    data = tmp_path / "data"
+    shutil.copytree(DATA_DIR, data)
+    lines = (data / name).read_text().splitlines()
+    lines[line_no - 1] = new_line
+    (data / name).write_text("\n".join(lines) + "\n")
+    return data
+
+
+def run_tables(data: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pyhil.codegen.tables", "--check", "--data-dir", str(data)],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_bad_number_names_file_and_line(tmp_path):
+    f = "engine_advisor_FC_CI205_ddc_s50_bsfc_map.csv"
+    r = run_tables(corrupt_copy(tmp_path, f, 7, "1200,738.132,abc,1.0"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{f}:7:" in r.stderr and "bsfc_g_per_kWh" in r.stderr
+
+
+def test_unordered_curve_names_file_and_line(tmp_path):
+    f = "motor_advisor_MC_PM58_max_torque.csv"
+    r = run_tables(corrupt_copy(tmp_path, f, 4, "100,402,21.05"))
+    assert r.returncode == 2 and f"{f}:4:" in r.stderr
+
+
+def test_missing_column_and_file(tmp_path):
+    f = "motor_advisor_MC_PM100_UQM_torque_limits.csv"
+    r = run_tables(corrupt_copy(tmp_path, f, 1, "speed_rpm,peak,continuous_torque_Nm"))
+    assert r.returncode == 2 and f"{f}:1: missing column" in r.stderr
+    (tmp_path / "data" / f).unlink()
+    r = run_tables(tmp_path / "data")
+    assert r.returncode == 2 and "file not found" in r.stderr
+
+
+def test_dbc_loads_and_rejects_bad_files(tmp_path):
+    load_dbc(DEFAULT_DBC)
+    bad = tmp_path / "bad.dbc"
+    bad.write_text(DEFAULT_DBC.read_text().replace("sync_seq : 0|16@1+", "sync_seq : 7|16@0+"))
+    with pytest.raises(DbcError, match="little-endian"):
+        load_dbc(bad)
+    bad.write_text("VERSION \"\"\nBO_ 1 X: 8 Y\n SG_ broken : ")
+    with pytest.raises(DbcError, match=r"bad\.dbc: cannot parse"):
+        load_dbc(bad)
+    r = subprocess.run([sys.executable, "-m", "pyhil.codegen.dbc_c", "--check", "--dbc", str(bad)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "bad.dbc" in r.stderr
