@@ -77,7 +77,7 @@ def test_dbc_loads_and_rejects_bad_files(tmp_path):
     bad.write_text(DEFAULT_DBC.read_text().replace("sync_seq : 0|16@1+", "sync_seq : 7|16@0+"))
     with pytest.raises(DbcError, match="little-endian"):
         load_dbc(bad)
-    bad.write_text("VERSION \"\"\nBO_ 1 X: 8 Y\n SG_ broken : ")
+    bad.write_text("VERSION \"\"\nBO_ one X 8 Y @@@\n")
     with pytest.raises(DbcError, match=r"bad\.dbc: cannot parse"):
         load_dbc(bad)
     r = subprocess.run([sys.executable, "-m", "pyhil.codegen.dbc_c", "--check", "--dbc", str(bad)],

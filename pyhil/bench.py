@@ -1,0 +1,65 @@
+"""`make bench`: instructions per 10 ms controller step (callgrind) and ARM sizes.
+
+Instructions are counted, not timed, so the figure repeats on any x86-64 machine for
+the same binary and input sequence (the demo's recorded inputs).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from .demo import run as run_demo
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = ROOT / "build"
+GOAL_INSTR_PER_STEP = 3000
+
+
+def callgrind_per_step(replay: Path, inputs: Path) -> tuple[float, int]:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cg.out"
+        subprocess.run(
+            ["valgrind", "--tool=callgrind", "--toggle-collect=vcu_step", f"--callgrind-out-file={out}",
+             str(replay), str(inputs)],
+            check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        m = re.search(r"^(?:summary|totals):\s*(\d+)", out.read_text(), re.M)
+        if not m:
+            raise RuntimeError("callgrind wrote no totals")
+        steps = sum(1 for _ in inputs.open()) - 1
+        return int(m.group(1)) / steps, steps
+
+
+def arm_sizes(cpu: str) -> tuple[int, int, int] | None:
+    lib = BUILD / cpu / "libvcu_core.a"
+    if not lib.is_file() or not shutil.which("arm-none-eabi-size"):
+        return None
+    out = subprocess.run(["arm-none-eabi-size", "-t", str(lib)], check=True, capture_output=True, text=True)
+    text, data, bss = out.stdout.strip().splitlines()[-1].split()[:3]
+    return int(text), int(data), int(bss)
+
+
+def main() -> int:
+    if not shutil.which("valgrind"):
+        print("bench: valgrind missing: apt-get install valgrind", file=sys.stderr)
+        return 2
+    inputs = BUILD / "demo_inputs.csv"
+    run_demo(record=inputs, echo=lambda *_: None)
+    per_step, steps = callgrind_per_step(BUILD / "host" / "vcu_replay", inputs)
+    verdict = "ok" if per_step <= GOAL_INSTR_PER_STEP else "OVER GOAL"
+    print(f"vcu_step, x86-64 -O2: {per_step:.0f} instructions per 10 ms step "
+          f"(mean over {steps} demo steps; goal <= {GOAL_INSTR_PER_STEP}: {verdict})")
+    for cpu in ("cortex-m4", "cortex-m0plus"):
+        sizes = arm_sizes(cpu)
+        if sizes:
+            print(f"core on {cpu}: .text {sizes[0]} B, .data {sizes[1]} B, .bss {sizes[2]} B")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
