@@ -242,3 +242,39 @@ def test_unknown_and_short_frames_are_counted_and_ignored(bench):
     after = bench.step(1)
     assert after["faults"] == before["faults"] == 0
     assert after["eng_trq_req_dNm"] == before["eng_trq_req_dNm"]
+
+
+def test_isg_limits_lost_means_no_series_mode(lib):
+    b = Bench(lib, soc=29.0, v=20, acc=20)
+    o = b.step(30)
+    assert o["work_mode"] == WorkMode.SERIES and o["isg_trq_req_dNm"] < 0
+    b.drop.add("ISG_Limits")
+    o = b.step(10)
+    assert o["faults"] & Fault.ISG_LIM_LOST
+    assert o["isg_trq_req_dNm"] == 0 and o["eng_trq_req_dNm"] == 0
+    assert o["work_mode"] == WorkMode.PURE_ELECTRIC
+
+
+def test_wheel_speed_out_of_range_uses_motor_speed(bench):
+    bench.override["CHS_Speed"] = {"veh_spd_c01kmh": 160.0}
+    o = bench.step(3)
+    assert o["faults"] & Fault.SIGNAL_RANGE
+    assert o["clutch_req"] == 1, "50 km/h from the motor keeps the clutch closed"
+
+
+def test_frame_level_runs_the_same_rules_as_signal_level(lib):
+    """The frame API's commands equal vcu_step's on the decoded (quantised) inputs."""
+    from pyhil.binding import Inputs
+
+    b = Bench(lib, soc=45.0, v=0.0, acc=0.0)
+    ref = Vcu(lib)
+    for k in range(300):
+        v = min(60.0, 0.25 * k)
+        b.set(v=v, acc=40.0 if k < 200 else 0.0, brk=0.0 if k < 200 else 15.0)
+        o = b.step(1)["last"]
+        n = round(VEH.shaft_rpm_from_kmh(v))
+        r = ref.step(Inputs(soc_pct=45.0, veh_spd_kmh=round(v, 2), tm_spd_rpm=n, eng_spd_rpm=n,
+                            acc_pedal_pct=b.state["acc"], brk_pedal_pct=b.state["brk"],
+                            tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
+                            isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))
+        assert o == r, f"step {k}"
