@@ -114,7 +114,7 @@ class Drive(RuleBasedStateMachine):
         self.check_limits(o, i)
 
     def check_limits(self, o: Outputs, i: Inputs) -> None:
-        n_tm = i.tm_spd_rpm
+        n_tm = round(i.tm_spd_rpm)  # the controller sees whole rpm
         tm_mot = min(i.tm_trq_mot_max_Nm, AREA.tm.max_torque(n_tm)) if i.valid & Src.TM_LIM else 0.0
         tm_gen = min(i.tm_trq_gen_max_Nm, AREA.tm.max_torque(n_tm)) if i.valid & Src.TM_LIM else 0.0
         assert -tm_gen - TOL_NM <= o.tm_trq_Nm <= tm_mot + TOL_NM, "drive motor beyond its limit"

@@ -16,9 +16,11 @@ static int32_t elec_power_W(int32_t trq_dNm, int32_t spd_rpm, const vcu_calib_t 
                         : vcu_muldiv(mech_W, cal->eta_elec_pct, 100);
 }
 
-/* Largest motoring torque that draws at most p_W; none when no power is available. */
-static int32_t trq_for_draw_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm,
-                                const vcu_calib_t *cal)
+/* Largest torque whose electric power is at most p_W: drawn when motoring (the machine
+ * needs p * eta of it as shaft power), given when generating (shaft power p / eta).
+ * No power, no torque; at standstill no power flows, so only the cap applies. */
+static int32_t trq_for_power_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm, uint8_t generating,
+                                 const vcu_calib_t *cal)
 {
     if (p_W <= 0) {
         return 0;
@@ -27,21 +29,19 @@ static int32_t trq_for_draw_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm,
     if (n == 0) {
         return cap_dNm;
     }
-    return vcu_min_i32(cap_dNm, vcu_trq_from_power_dNm(vcu_muldiv(p_W, cal->eta_elec_pct, 100), n));
+    const int32_t mech_W = (generating != 0u) ? vcu_muldiv(p_W, 100, cal->eta_elec_pct)
+                                              : vcu_muldiv(p_W, cal->eta_elec_pct, 100);
+    return vcu_min_i32(cap_dNm, vcu_trq_from_power_dNm(mech_W, n));
 }
 
-/* Largest generating torque (magnitude) that charges with at most p_W. */
-static int32_t trq_for_charge_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm,
-                                  const vcu_calib_t *cal)
+static int32_t trq_for_draw_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm, const vcu_calib_t *cal)
 {
-    if (p_W <= 0) {
-        return 0;
-    }
-    const int32_t n = vcu_abs_i32(spd_rpm);
-    if (n == 0) {
-        return cap_dNm;
-    }
-    return vcu_min_i32(cap_dNm, vcu_trq_from_power_dNm(vcu_muldiv(p_W, 100, cal->eta_elec_pct), n));
+    return trq_for_power_dNm(p_W, spd_rpm, cap_dNm, 0u, cal);
+}
+
+static int32_t trq_for_charge_dNm(int32_t p_W, int32_t spd_rpm, int32_t cap_dNm, const vcu_calib_t *cal)
+{
+    return trq_for_power_dNm(p_W, spd_rpm, cap_dNm, 1u, cal);
 }
 
 static int32_t tm_cap_dNm(const vcu_split_in_t *in, int32_t reported_dNm)
