@@ -135,7 +135,7 @@ class Drive(RuleBasedStateMachine):
         # limits frame counts as zero power available.
         lim_ok = bool(i.valid & Src.BMS_LIM)
         dis_lim = (i.p_dis_max_kW if lim_ok else 0.0) - AUX_KW
-        chg_lim = (i.p_chg_max_kW + AUX_KW) if lim_ok else 0.0
+        chg_lim = (i.p_chg_max_kW if lim_ok else 0.0) + AUX_KW
         p_tm, p_isg = elec_kw(o.tm_trq_Nm, n_tm), elec_kw(o.isg_trq_Nm, n_eng)
         tol = 0.5 + 0.03 * (abs(p_tm) + abs(p_isg))
         assert p_tm + p_isg <= max(dis_lim, 0.0) + tol, "discharge limit exceeded"

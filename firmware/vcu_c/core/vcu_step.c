@@ -175,8 +175,10 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
             .isg_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_gen_max_dNm),
             .p_dis_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_dis_max_hW) * 100 -
                            (int32_t)cal->aux_pwr_hW * 100,
+            /* The auxiliary load draws on the battery too: it lowers what the machines
+             * may draw and raises what they may charge, limits lost or not. */
             .p_chg_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_chg_max_hW) * 100 +
-                           (((in->valid & VCU_SRC_BMS_LIM) != 0u) ? (int32_t)cal->aux_pwr_hW * 100 : 0),
+                           (int32_t)cal->aux_pwr_hW * 100,
         };
         vcu_split(&s, cal, &split);
     }
