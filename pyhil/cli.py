@@ -1,4 +1,4 @@
-"""`pyhil` command line."""
+"""`pyhil` command line. User errors print one clear line and exit 2, never a traceback."""
 
 from __future__ import annotations
 
@@ -7,11 +7,65 @@ import sys
 from pathlib import Path
 
 from .binding import BindingError
+from .dbc import DbcError
+from .maps import DataFileError
+from .scenario import BUS_MODES, ScenarioError
+
+USER_ERRORS = (BindingError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from .report import write_report
+    from .runner import Loop
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.trace_hz:
+        sc = replace(sc, trace_hz=args.trace_hz)
+    bus = args.bus or sc.bus
+    loop = Loop(sc, bus)
+    bar = tqdm(total=round(loop.t_end), unit="sim-s", desc=f"{sc.name} [{bus}]", disable=args.quiet,
+               bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} sim-s [{elapsed}<{remaining}]")
+    last = [0]
+
+    def progress(t: float) -> None:
+        n = int(t)
+        if n > last[0]:
+            bar.update(n - last[0])
+            last[0] = n
+
+    result = loop.run(args.out, progress)
+    bar.close()
+    s = result.summary
+    if not s["complete"]:
+        print(f"interrupted at {s['sim_s']} s: partial trace and summary (complete=false) in {args.out}")
+    report = None if args.no_report else write_report(args.out)
+    print(f"{s['distance_km']:.2f} km, {s['fuel_L_per_100km']} L/100 km, {s['elec_kWh_per_100km']} kWh/100 km, "
+          f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
+          f"{len(s['mode_switches'])} energy-mode switches, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
+    print(f"wrote {args.out}/summary.json, trace.csv" + (f", {report}" if report else ""))
+    return 0 if s["complete"] else 130
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pyhil", description="PHSB VCU rig and tools")
     sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a scenario closed-loop and write summary, trace and report")
+    r.add_argument("scenario", type=Path)
+    r.add_argument("--bus", choices=BUS_MODES, help="ideal: signals; sim: DBC frames on a simulated bus")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--trace-hz", type=float, help="trace rate (default 10 Hz or the scenario's)")
+    r.add_argument("--no-report", action="store_true", help="skip the plots and report.md")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    c = sub.add_parser("compare", help="the paper's Table 3 for two runs")
+    c.add_argument("dir_a", type=Path)
+    c.add_argument("dir_b", type=Path)
+    c.add_argument("--samples", type=int, default=4000)
+    c.add_argument("--seed", type=int, default=1)
     d = sub.add_parser("demo", help="scripted drive through every energy and work mode")
     d.add_argument("--record", type=Path, help="write the raw input vectors (CSV) here")
     d.add_argument("--outputs", type=Path, help="write the raw outputs (CSV) here")
@@ -19,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--dbc", type=Path, default=None)
     args = ap.parse_args(argv)
     try:
+        if args.cmd == "run":
+            return cmd_run(args)
+        if args.cmd == "compare":
+            from .compare import compare, print_table
+
+            print_table(compare(args.dir_a, args.dir_b, args.samples, args.seed), str(args.dir_a), str(args.dir_b))
+            return 0
         if args.cmd == "demo":
             from .demo import run
 
@@ -27,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             from .busload import print_report
 
             return print_report(args.dbc)
-    except (BindingError, ValueError, OSError) as exc:
+    except USER_ERRORS as exc:
         print(f"pyhil: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -1,0 +1,1 @@
+"""Quasi-static plant models of the PHSB (paper section 3)."""

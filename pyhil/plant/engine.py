@@ -1,0 +1,43 @@
+"""Diesel engine, quasi-static (paper eq. 5-7): fuel from the BSFC map."""
+
+from __future__ import annotations
+
+import math
+
+from ..maps import EngineMap
+from ..params import Fuel
+from .interp import Lut1, Lut2
+
+
+class Engine:
+    def __init__(self, emap: EngineMap, fuel: Fuel) -> None:
+        self.bsfc = Lut2(emap.speed_rpm, emap.torque_Nm, emap.bsfc_g_per_kWh)
+        self._full = Lut1(emap.full_load_speed_rpm, emap.full_load_torque_Nm)
+        self.n_min_rpm = float(emap.full_load_speed_rpm[0])
+        self.n_max_rpm = float(emap.full_load_speed_rpm[-1])
+        self.fuel = fuel
+
+    def full_load_Nm(self, n_rpm: float) -> float:
+        if n_rpm < self.n_min_rpm or n_rpm > self.n_max_rpm:
+            return 0.0
+        return self._full(n_rpm)
+
+    def torque_Nm(self, cmd_Nm: float, n_rpm: float, on: bool) -> float:
+        """Delivered torque: the command within [0, full load]; none when off or stalled."""
+        if not on or cmd_Nm <= 0.0:
+            return 0.0
+        return min(cmd_Nm, self.full_load_Nm(n_rpm))
+
+    def fuel_g_per_s(self, t_Nm: float, n_rpm: float) -> float:
+        """Eq. 5: m_f = T n b_e / 3.6e6 (power in W, BSFC in g/kWh)."""
+        if t_Nm <= 0.0:
+            return 0.0
+        p_W = t_Nm * n_rpm * math.pi / 30.0
+        return p_W * self.bsfc(n_rpm, t_Nm) / 3.6e6
+
+    def efficiency(self, t_Nm: float, n_rpm: float) -> float:
+        """Eq. 6: eta = P / (m_f Q_lhv)."""
+        mf = self.fuel_g_per_s(t_Nm, n_rpm)
+        if mf <= 0.0:
+            return 0.0
+        return t_Nm * n_rpm * math.pi / 30.0 / (mf * 1e-3 * self.fuel.lhv_MJ_per_kg * 1e6)

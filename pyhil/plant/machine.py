@@ -1,0 +1,36 @@
+"""Electric machines (ISG, drive motor), quasi-static (paper eq. 8-9).
+
+Generating quadrant: the measured maps are motoring-only; like ADVISOR we mirror them
+about T = 0 (equal losses for equal |T| at equal speed), so P_elec = T w eta when
+generating and T w / eta when motoring.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..maps import MotorMap
+from .interp import Lut1, Lut2
+
+
+class Machine:
+    def __init__(self, mmap: MotorMap) -> None:
+        self.name = mmap.name
+        self.eta = Lut2(mmap.speed_rpm, mmap.torque_Nm, mmap.efficiency)
+        self._max = Lut1(mmap.max_speed_rpm, mmap.max_torque_Nm)
+        self.n_max_rpm = float(mmap.max_speed_rpm[-1])
+
+    def max_torque_Nm(self, n_rpm: float) -> float:
+        n = abs(n_rpm)
+        return 0.0 if n > self.n_max_rpm else self._max(n)
+
+    def torque_Nm(self, cmd_Nm: float, n_rpm: float) -> float:
+        lim = self.max_torque_Nm(n_rpm)
+        return max(-lim, min(lim, cmd_Nm))
+
+    def elec_power_W(self, t_Nm: float, n_rpm: float) -> float:
+        mech = t_Nm * n_rpm * math.pi / 30.0
+        if mech == 0.0:
+            return 0.0
+        eta = self.eta(abs(n_rpm), abs(t_Nm))
+        return mech / eta if mech > 0.0 else mech * eta

@@ -1,0 +1,246 @@
+"""Closed-loop runs: driver + plant + controller, over the `ideal` or the `sim` bus.
+
+ideal: signals go straight into the controller's step function and its commands act
+       in the same step (the paper's "Simulink only" case).
+sim:   every signal travels in its DBC frame at its DBC cycle time (quantised, sampled
+       and held), into the controller's frame-level API; the commands come back in the
+       controller's frames and act from the next 10 ms step (pyhil.simbus).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .binding import EnergyMode, RawInputs, Vcu, load_library
+from .maps import load_engine, optimal_area
+from .params import Params
+from .plant.driver import PiDriver
+from .plant.interp import Lut1
+from .plant.powertrain import Commands, Plant
+from .scenario import Scenario
+
+DT_S = 0.01
+TRACE_FIELDS = (
+    "t_s", "v_ref_kmh", "v_kmh", "soc_pct", "energy_mode", "work_mode", "clutch", "eng_spd_rpm",
+    "eng_trq_Nm", "isg_trq_Nm", "tm_spd_rpm", "tm_trq_Nm", "brake_friction_Nm", "batt_power_kW",
+    "fuel_L_cum", "elec_kWh_cum", "p_demand_kW", "p_out_kW", "acc_pedal", "eng_bsfc_g_per_kWh",
+)
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    trace_path: Path
+    bus_stats: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+
+class Trace:
+    """Rows written as they come, so an interrupted run leaves a valid partial file."""
+
+    def __init__(self, path: Path) -> None:
+        self._fh = path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(TRACE_FIELDS)
+
+    def row(self, values: tuple) -> None:
+        self._w.writerow(values)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class Loop:
+    """One run. `bus` is "ideal" or "sim"."""
+
+    def __init__(self, scenario: Scenario, bus: str, params: Params | None = None, lib=None) -> None:
+        self.sc = scenario
+        self.bus = bus
+        self.params = params or Params()
+        self.plant = Plant(self.params, scenario.mass_kg, scenario.grade_pct,
+                           scenario.soc_initial_pct / 100.0, scenario.capacity_Ah)
+        self.driver = PiDriver()
+        self.vcu = Vcu(lib or load_library())
+        t, v = scenario.cycle.time_s, scenario.cycle.speed_kmh / 3.6
+        self.t_end = float(t[-1])
+        self.n_steps = int(round(self.t_end / DT_S)) + 1
+        steps = np.arange(self.n_steps) * DT_S
+        # The reference and its segment slope (the driver's look-ahead), once per step.
+        self.v_ref = np.interp(steps, t, v).tolist()
+        slope = np.diff(v) / np.diff(t)
+        self.a_ref = slope[np.clip(np.searchsorted(t, steps, side="right") - 1, 0, slope.size - 1)].tolist()
+        area = optimal_area(load_engine(self.params), self.params)
+        self.te_min = Lut1(area.speed_rpm, area.te_min_Nm)
+        self.te_max = Lut1(area.speed_rpm, area.te_max_Nm)
+        self.area = area
+
+    def sensors(self, acc: float, raw: RawInputs) -> None:
+        p = self.plant
+        n = p.body.shaft_rpm()
+        raw.valid = 0x1FF
+        raw.acc_pedal_pml = int(acc * 1000.0 + 0.5) if acc > 0.0 else 0
+        raw.brk_pedal_pml = int(-acc * 1000.0 + 0.5) if acc < 0.0 else 0
+        raw.veh_spd_c01kmh = int(p.body.v_mps * 360.0 + 0.5)
+        raw.tm_spd_rpm = int(n + 0.5)
+        raw.eng_spd_rpm = int(p.eng_spd_rpm + 0.5)
+        t_tm = int(p.tm.max_torque_Nm(n) * 10.0)
+        raw.tm_trq_mot_max_dNm = t_tm
+        raw.tm_trq_gen_max_dNm = t_tm
+        t_isg = int(p.isg.max_torque_Nm(p.eng_spd_rpm) * 10.0)
+        raw.isg_trq_mot_max_dNm = t_isg
+        raw.isg_trq_gen_max_dNm = t_isg
+        raw.soc_c01pct = max(0, min(10000, int(p.battery.soc * 10000.0 + 0.5)))
+        p_dis, p_chg = p.battery.power_limits_W()
+        raw.p_dis_max_hW = max(0, min(65535, int(p_dis / 100.0)))
+        raw.p_chg_max_hW = max(0, min(65535, int(p_chg / 100.0)))
+
+    def run(self, out_dir: Path, progress: Callable[[float], None] | None = None) -> RunResult:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        trace = Trace(out_dir / "trace.csv")
+        p, drv, vcu = self.plant, self.driver, self.vcu
+        raw = RawInputs()
+        cmd = Commands()
+        simbus = None
+        if self.bus == "sim":
+            from .simbus import SimBus
+
+            simbus = SimBus(self.vcu, self.plant)
+        n_steps = self.n_steps
+        v_refs, a_refs = self.v_ref, self.a_ref
+        every = max(1, int(round(1.0 / (self.sc.trace_hz * DT_S))))
+        stats = _Stats(self)
+        complete = False
+        wall0 = time.perf_counter()
+        k = 0
+        try:
+            for k in range(n_steps):
+                t = k * DT_S
+                v_ref = v_refs[k]
+                acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S)
+                if simbus is None:
+                    self.sensors(acc, raw)
+                    o = vcu.step_raw(raw)
+                    cmd.tm_trq_Nm = o.tm_trq_dNm * 0.1
+                    cmd.isg_trq_Nm = o.isg_trq_dNm * 0.1
+                    cmd.eng_trq_Nm = o.eng_trq_dNm * 0.1
+                    cmd.eng_spd_req_rpm = o.eng_spd_req_rpm
+                    cmd.brk_wheel_Nm = o.brk_fric_daNm * 10.0
+                    cmd.eng_on = bool(o.eng_on)
+                    cmd.clutch = bool(o.clutch_closed)
+                    modes = (o.energy_mode, o.work_mode, o.td_dNm * 0.1)
+                else:
+                    modes = simbus.step(t, acc, cmd)  # fills cmd with last step's commands
+                p.step(cmd, DT_S)
+                stats.step(t, v_ref, modes)
+                if k % every == 0:
+                    trace.row(stats.trace_row(t, v_ref, modes, acc))
+                if progress is not None and k % 100 == 0:
+                    progress(t)
+            complete = True
+        except KeyboardInterrupt:
+            pass
+        finally:
+            trace.close()
+        wall = time.perf_counter() - wall0
+        bus_stats = simbus.statistics() if simbus is not None else None
+        summary = stats.summary(k * DT_S, wall, complete, bus_stats)
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if bus_stats is not None:
+            (out_dir / "bus_stats.json").write_text(json.dumps(bus_stats, indent=2) + "\n")
+        return RunResult(summary, out_dir / "trace.csv", bus_stats)
+
+
+class _Stats:
+    """Per-step accumulators for summary.json."""
+
+    def __init__(self, loop: Loop) -> None:
+        self.loop = loop
+        self.soc0 = loop.plant.battery.soc * 100.0
+        self.soc_min = self.soc_max = self.soc0
+        self.switches: list[dict] = []
+        self.mode: int | None = None
+        self.err_max = 0.0
+        self.err_sq = 0.0
+        self.n = 0
+        self.engine_on_steps = 0
+        self.engine_in_area = 0
+        self.engine_bsfc_ok = 0
+        self.distance_m = 0.0
+
+    def step(self, t: float, v_ref_mps: float, modes: tuple) -> None:
+        p = self.loop.plant
+        soc = p.battery.soc * 100.0
+        self.soc_min = min(self.soc_min, soc)
+        self.soc_max = max(self.soc_max, soc)
+        em = modes[0]
+        if self.mode is not None and em != self.mode:
+            self.switches.append({"t_s": round(t, 2), "from": EnergyMode(self.mode).name,
+                                  "to": EnergyMode(em).name})
+        self.mode = em
+        e = abs(v_ref_mps - p.body.v_mps) * 3.6
+        self.err_max = max(self.err_max, e)
+        self.err_sq += e * e
+        self.n += 1
+        self.distance_m += p.body.v_mps * DT_S
+        if p.eng_trq_Nm > 0.0:
+            n = p.eng_spd_rpm
+            self.engine_on_steps += 1
+            if self.loop.te_min(n) - 1.0 <= p.eng_trq_Nm <= self.loop.te_max(n) + 1.0:
+                self.engine_in_area += 1
+            if p.engine.bsfc(n, p.eng_trq_Nm) <= 230.0:
+                self.engine_bsfc_ok += 1
+
+    def trace_row(self, t: float, v_ref_mps: float, modes: tuple, acc: float) -> tuple:
+        p = self.loop.plant
+        n_tm = p.body.shaft_rpm()
+        td = modes[2]
+        p_dem = td * n_tm * math.pi / 30.0 / 1e3
+        p_out = (p.tm_trq_Nm + (p.eng_trq_Nm + p.isg_trq_Nm if p.clutch else 0.0)) * n_tm * math.pi / 30e3
+        bsfc = p.engine.bsfc(p.eng_spd_rpm, p.eng_trq_Nm) if p.eng_trq_Nm > 0 else ""
+        return (
+            f"{t:.2f}", f"{v_ref_mps * 3.6:.3f}", f"{p.body.v_mps * 3.6:.3f}", f"{p.battery.soc * 100:.4f}",
+            EnergyMode(modes[0]).name, int(modes[1]), int(p.clutch), f"{p.eng_spd_rpm:.1f}",
+            f"{p.eng_trq_Nm:.1f}", f"{p.isg_trq_Nm:.1f}", f"{n_tm:.1f}", f"{p.tm_trq_Nm:.1f}",
+            f"{p.brk_Nm:.0f}", f"{p.batt_W / 1e3:.3f}", f"{p.fuel_L:.5f}",
+            f"{p.battery.energy_kWh:.5f}", f"{p_dem:.3f}", f"{p_out:.3f}", f"{acc:.4f}",
+            f"{bsfc:.1f}" if bsfc != "" else "",
+        )
+
+    def summary(self, sim_s: float, wall_s: float, complete: bool, bus: dict | None) -> dict:
+        p = self.loop.plant
+        km = self.distance_m / 1000.0
+        per100 = 100.0 / km if km > 0 else float("nan")
+        on = max(self.engine_on_steps, 1)
+        return {
+            "scenario": self.loop.sc.name,
+            "bus": self.loop.bus,
+            "distance_km": round(km, 4),
+            "fuel_L": round(p.fuel_L, 4),
+            "fuel_L_per_100km": round(p.fuel_L * per100, 3),
+            "elec_kWh": round(p.battery.energy_kWh, 4),
+            "elec_kWh_per_100km": round(p.battery.energy_kWh * per100, 3),
+            "soc_initial_pct": round(self.soc0, 3),
+            "soc_final_pct": round(p.battery.soc * 100.0, 3),
+            "soc_min_pct": round(self.soc_min, 3),
+            "soc_max_pct": round(self.soc_max, 3),
+            "mode_switches": self.switches,
+            "v_err_max_kmh": round(self.err_max, 3),
+            "v_err_rms_kmh": round(math.sqrt(self.err_sq / max(self.n, 1)), 4),
+            "engine_on_s": round(self.engine_on_steps * DT_S, 2),
+            "engine_points_in_optimal_area_pct": round(100.0 * self.engine_in_area / on, 2),
+            "engine_points_bsfc_le_230_pct": round(100.0 * self.engine_bsfc_ok / on, 2),
+            "bus_load_avg_pct": bus["load_avg_pct"] if bus else None,
+            "bus_load_peak_pct": bus["load_peak_pct"] if bus else None,
+            "error_frames": bus["error_frames"] if bus else 0,
+            "sim_s": round(sim_s, 2),
+            "wall_s": round(wall_s, 3),
+            "complete": complete,
+        }

@@ -1,0 +1,127 @@
+"""Scenario files (TOML): what to drive, with which bus, from which state.
+
+    name = "paper_3x_ccbc_10Ah"
+    description = "..."
+    [cycle]
+    name = "ccbc"            # a shipped cycle, or: path = "my_cycle.csv" (time_s,speed_kmh)
+    repetitions = 3
+    [vehicle]
+    payload_kg = 2800        # on top of the 10,300 kg unladen bus (2800 = full load)
+    grade_pct = 0.0
+    [battery]
+    soc_initial_pct = 85
+    capacity_Ah = 10         # optional override of the 72 Ah pack's capacity (SoC only)
+    [run]
+    bus = "ideal"            # ideal | sim (the CLI's --bus wins)
+    trace_hz = 10
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .cycles import Cycle, load_cycle
+from .maps import DataFileError
+
+UNLADEN_KG = 10300.0
+BUS_MODES = ("ideal", "sim")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unusable; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    cycle: Cycle
+    payload_kg: float
+    grade_pct: float
+    soc_initial_pct: float
+    capacity_Ah: float | None
+    bus: str
+    trace_hz: float
+    source: Path | None = None
+
+    @property
+    def mass_kg(self) -> float:
+        return UNLADEN_KG + self.payload_kg
+
+
+SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], bool]]] = {
+    "cycle": {"name": (str, False), "path": (str, False), "repetitions": (int, False)},
+    "vehicle": {"payload_kg": ((int, float), False), "grade_pct": ((int, float), False)},
+    "battery": {"soc_initial_pct": ((int, float), True), "capacity_Ah": ((int, float), False)},
+    "run": {"bus": (str, False), "trace_hz": ((int, float), False)},
+}
+
+
+def _check_fields(path: Path, doc: dict[str, Any]) -> None:
+    for key, value in doc.items():
+        if key in ("name", "description"):
+            if not isinstance(value, str):
+                raise ScenarioError(f"{path}: field '{key}' must be a string")
+            continue
+        if key not in SCHEMA:
+            raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)})")
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: '{key}' must be a [section]")
+        for field, v in value.items():
+            if field not in SCHEMA[key]:
+                raise ScenarioError(f"{path}: unknown field '{key}.{field}' (known: {', '.join(SCHEMA[key])})")
+            types, _ = SCHEMA[key][field]
+            if isinstance(v, bool) or not isinstance(v, types):
+                raise ScenarioError(f"{path}: field '{key}.{field}' has the wrong type ({type(v).__name__})")
+        for field, (_, required) in SCHEMA[key].items():
+            if required and field not in value:
+                raise ScenarioError(f"{path}: missing field '{key}.{field}'")
+    if "battery" not in doc:
+        raise ScenarioError(f"{path}: missing section [battery] (soc_initial_pct)")
+
+
+def _in_range(path: Path, field: str, v: float, lo: float, hi: float) -> float:
+    if not lo <= v <= hi:
+        raise ScenarioError(f"{path}: field '{field}' = {v:g} outside [{lo:g}, {hi:g}]")
+    return float(v)
+
+
+def load_scenario(path: Path | str) -> Scenario:
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: scenario file not found")
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    _check_fields(path, doc)
+    cyc = doc.get("cycle", {})
+    if ("name" in cyc) == ("path" in cyc):
+        raise ScenarioError(f"{path}: give exactly one of 'cycle.name' and 'cycle.path'")
+    reps = cyc.get("repetitions", 1)
+    if not 1 <= reps <= 1000:
+        raise ScenarioError(f"{path}: field 'cycle.repetitions' = {reps} outside [1, 1000]")
+    try:
+        cycle = load_cycle(cyc.get("name") or cyc["path"], base=path.parent).repeated(reps)
+    except DataFileError as exc:
+        raise ScenarioError(f"{path}: field 'cycle.{'name' if 'name' in cyc else 'path'}': {exc}") from None
+    veh, bat, run = doc.get("vehicle", {}), doc["battery"], doc.get("run", {})
+    bus = run.get("bus", "ideal")
+    if bus not in BUS_MODES:
+        raise ScenarioError(f"{path}: field 'run.bus' = {bus!r}: one of {', '.join(BUS_MODES)}")
+    cap = bat.get("capacity_Ah")
+    return Scenario(
+        name=doc.get("name", path.stem),
+        description=doc.get("description", ""),
+        cycle=cycle,
+        payload_kg=_in_range(path, "vehicle.payload_kg", veh.get("payload_kg", 2800.0), 0.0, 8000.0),
+        grade_pct=_in_range(path, "vehicle.grade_pct", veh.get("grade_pct", 0.0), -15.0, 15.0),
+        soc_initial_pct=_in_range(path, "battery.soc_initial_pct", bat["soc_initial_pct"], 5.0, 100.0),
+        capacity_Ah=None if cap is None else _in_range(path, "battery.capacity_Ah", cap, 1.0, 1000.0),
+        bus=bus,
+        trace_hz=_in_range(path, "run.trace_hz", run.get("trace_hz", 10.0), 0.1, 100.0),
+        source=path,
+    )
