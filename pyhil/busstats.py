@@ -58,74 +58,94 @@ def frame_bits_batch(ids: np.ndarray, dlcs: np.ndarray, data: np.ndarray) -> np.
 
 
 class BusStats:
-    """Collects frames slot by slot (10 ms); reduces each 1 s window with numpy."""
+    """Collects frames slot by slot (10 ms) and reduces them with numpy in batches of
+    BATCH_S one-second windows (numpy's per-call cost wants large arrays)."""
+
+    BATCH_S = 10
 
     def __init__(self, bitrate: int, cycle_ms: dict[int, int]) -> None:
         self.bitrate = bitrate
         self.cycle_ms = cycle_ms
-        self._pending: list[tuple[float, int, int, bytes]] = []  # slot time, order, id, data
-        self._window = 0
+        self.rows: list[tuple[float, int, int, bytes]] = []  # (slot t, order, id, data)
+        self._batch = 0
         self.window_load_pct: list[float] = []
         self.window_frames: list[int] = []
         self._last_start: dict[int, float] = {}
         self._iv: dict[int, list[float]] = {}  # id -> [count, sum, sumsq, min, max]
-        self.error_frames = 0
+        self.error_frames = 0  # the simulated bus has no error model: always 0
         self.frames = 0
 
-    def add(self, slot_t: float, order: int, frame_id: int, data: bytes) -> None:
-        w = int(slot_t)
-        if w != self._window:
+    def new_slot(self, slot_t: float) -> None:
+        """Call once per 10 ms slot before appending its frames to `rows` as
+        (slot t, order, id, data): order 0 = queued at the slot start, 1 = queued after
+        the controller's task."""
+        b = int(slot_t) // self.BATCH_S
+        if b != self._batch:
             self._flush()
-            self._window = w
-        self._pending.append((slot_t, order, frame_id, data))
+            self._batch = b
+
+    def add(self, slot_t: float, order: int, frame_id: int, data: bytes) -> None:
+        self.new_slot(slot_t)
+        self.rows.append((slot_t, order, frame_id, data))
 
     def _flush(self) -> None:
-        rows = self._pending
-        if not rows:
-            self.window_load_pct.append(0.0)
-            self.window_frames.append(0)
-            return
-        self._pending = []
+        rows = self.rows
         n = len(rows)
+        if not n:
+            return
+        self.rows = []
         slot = np.fromiter((r[0] for r in rows), float, n)
         order = np.fromiter((r[1] for r in rows), np.int64, n)
         ids = np.fromiter((r[2] for r in rows), np.int64, n)
         dlcs = np.fromiter((len(r[3]) for r in rows), np.int64, n)
-        data = np.zeros((n, 8), dtype=np.uint8)
-        for i, r in enumerate(rows):
-            data[i, : len(r[3])] = np.frombuffer(r[3], dtype=np.uint8)
+        data = np.frombuffer(b"".join(r[3].ljust(8, b"\0") for r in rows), dtype=np.uint8).reshape(n, 8)
         bits = frame_bits_batch(ids, dlcs, data)
-        self.window_load_pct.append(100.0 * float(bits.sum()) / self.bitrate)
-        self.window_frames.append(n)
+        win = np.floor(slot + 1e-9).astype(np.int64)
+        w0 = int(win.min())
+        per_win_bits = np.bincount(win - w0, weights=bits)
+        per_win_frames = np.bincount(win - w0)
+        for w in range(per_win_bits.size):
+            idx = w0 + w
+            while len(self.window_load_pct) <= idx:
+                self.window_load_pct.append(0.0)
+                self.window_frames.append(0)
+            self.window_load_pct[idx] += 100.0 * float(per_win_bits[w]) / self.bitrate
+            self.window_frames[idx] += int(per_win_frames[w])
         self.frames += n
-        # Transmission start times: queued at the slot start, won by arbitration (lower
-        # identifier first); the controller's replies queue behind the frames it read.
-        idx = np.lexsort((ids, order, slot))
-        dur = bits[idx] / self.bitrate
-        slot_sorted = slot[idx]
-        start = np.empty(n)
-        t_free = -1.0
-        for j in range(n):
-            s = slot_sorted[j]
-            begin = s if s > t_free else t_free
-            start[j] = begin
-            t_free = begin + dur[j]
-        for j, fid in zip(idx, start, strict=True):
-            fid_id = int(ids[j])
-            prev = self._last_start.get(fid_id)
+        # Transmission start: frames queued together are sent back to back by
+        # arbitration (lower identifier first); the controller's replies queue behind
+        # what it read. A slot's traffic (about 2 ms) never spills into the next slot.
+        key = np.lexsort((ids, order, slot))
+        dur = bits[key] / self.bitrate
+        slot_k = slot[key]
+        first = np.r_[True, slot_k[1:] != slot_k[:-1]]
+        csum = np.cumsum(dur)
+        base = np.maximum.accumulate(np.where(first, csum - dur, 0.0))
+        start = slot_k + (csum - dur - base)
+        ids_k = ids[key]
+        for fid in np.unique(ids_k):
+            t = start[ids_k == fid]
+            prev = self._last_start.get(int(fid))
             if prev is not None:
-                dt = (fid - prev) * 1000.0
-                acc = self._iv.setdefault(fid_id, [0, 0.0, 0.0, math.inf, 0.0])
-                acc[0] += 1
-                acc[1] += dt
-                acc[2] += dt * dt
-                acc[3] = min(acc[3], dt)
-                acc[4] = max(acc[4], dt)
-            self._last_start[fid_id] = float(fid)
+                t_all = np.r_[prev, t]
+            else:
+                t_all = t
+            self._last_start[int(fid)] = float(t[-1])
+            if t_all.size < 2:
+                continue
+            dt = np.diff(t_all) * 1000.0
+            acc = self._iv.setdefault(int(fid), [0, 0.0, 0.0, math.inf, 0.0])
+            acc[0] += dt.size
+            acc[1] += float(dt.sum())
+            acc[2] += float((dt * dt).sum())
+            acc[3] = min(acc[3], float(dt.min()))
+            acc[4] = max(acc[4], float(dt.max()))
 
     def result(self, names: dict[int, str]) -> dict:
         self._flush()
+        # The last window is usually partial: leave it out of the load figures.
         loads = self.window_load_pct[:-1] if len(self.window_load_pct) > 1 else self.window_load_pct
+        fps = self.window_frames[:-1] if len(self.window_frames) > 1 else self.window_frames
         per_id = {}
         for fid, (cnt, s, sq, lo, hi) in sorted(self._iv.items()):
             mean = s / cnt
@@ -136,9 +156,8 @@ class BusStats:
                 "std_ms": round(math.sqrt(max(sq / cnt - mean * mean, 0.0)), 4),
                 "min_ms": round(lo, 4),
                 "max_ms": round(hi, 4),
-                "count": cnt + 1,
+                "count": int(cnt) + 1,
             }
-        fps = self.window_frames[:-1] if len(self.window_frames) > 1 else self.window_frames
         return {
             "bitrate_bps": self.bitrate,
             "windows": len(loads),

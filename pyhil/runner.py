@@ -83,30 +83,28 @@ class Loop:
         self.area = area
 
     def sensors(self, acc: float, raw: RawInputs) -> None:
+        """What the controller reads (ideal bus): exact values in its fixed-point units."""
         p = self.plant
         n = p.body.shaft_rpm()
-        raw.valid = 0x1FF
         raw.acc_pedal_pml = int(acc * 1000.0 + 0.5) if acc > 0.0 else 0
         raw.brk_pedal_pml = int(-acc * 1000.0 + 0.5) if acc < 0.0 else 0
         raw.veh_spd_c01kmh = int(p.body.v_mps * 360.0 + 0.5)
         raw.tm_spd_rpm = int(n + 0.5)
         raw.eng_spd_rpm = int(p.eng_spd_rpm + 0.5)
-        t_tm = int(p.tm.max_torque_Nm(n) * 10.0)
-        raw.tm_trq_mot_max_dNm = t_tm
-        raw.tm_trq_gen_max_dNm = t_tm
-        t_isg = int(p.isg.max_torque_Nm(p.eng_spd_rpm) * 10.0)
-        raw.isg_trq_mot_max_dNm = t_isg
-        raw.isg_trq_gen_max_dNm = t_isg
-        raw.soc_c01pct = max(0, min(10000, int(p.battery.soc * 10000.0 + 0.5)))
+        raw.tm_trq_mot_max_dNm = raw.tm_trq_gen_max_dNm = int(p.tm.max_torque_Nm(n) * 10.0)
+        raw.isg_trq_mot_max_dNm = raw.isg_trq_gen_max_dNm = int(p.isg.max_torque_Nm(p.eng_spd_rpm) * 10.0)
+        soc = int(p.battery.soc * 10000.0 + 0.5)
+        raw.soc_c01pct = 0 if soc < 0 else 10000 if soc > 10000 else soc
         p_dis, p_chg = p.battery.power_limits_W()
-        raw.p_dis_max_hW = max(0, min(65535, int(p_dis / 100.0)))
-        raw.p_chg_max_hW = max(0, min(65535, int(p_chg / 100.0)))
+        raw.p_dis_max_hW = min(65535, int(p_dis * 0.01))
+        raw.p_chg_max_hW = min(65535, int(p_chg * 0.01))
 
     def run(self, out_dir: Path, progress: Callable[[float], None] | None = None) -> RunResult:
         out_dir.mkdir(parents=True, exist_ok=True)
         trace = Trace(out_dir / "trace.csv")
         p, drv, vcu = self.plant, self.driver, self.vcu
         raw = RawInputs()
+        raw.valid = 0x1FF
         cmd = Commands()
         simbus = None
         if self.bus == "sim":
@@ -214,6 +212,10 @@ class _Stats:
             f"{bsfc:.1f}" if bsfc != "" else "",
         )
 
+    def _soc_energy_kWh(self) -> float:
+        b = self.loop.plant.battery
+        return (self.soc0 / 100.0 - b.soc) * b.capacity_Ah * b.voc(0.5) / 1000.0
+
     def summary(self, sim_s: float, wall_s: float, complete: bool, bus: dict | None) -> dict:
         p = self.loop.plant
         km = self.distance_m / 1000.0
@@ -227,6 +229,10 @@ class _Stats:
             "fuel_L_per_100km": round(p.fuel_L * per100, 3),
             "elec_kWh": round(p.battery.energy_kWh, 4),
             "elec_kWh_per_100km": round(p.battery.energy_kWh * per100, 3),
+            # The energy a recharge must restore: SoC drop x capacity x nominal voltage
+            # (eq. 14's integral also counts what the APU charged and CD spent again).
+            "elec_kWh_from_soc": round(self._soc_energy_kWh(), 4),
+            "elec_kWh_from_soc_per_100km": round(self._soc_energy_kWh() * per100, 3),
             "soc_initial_pct": round(self.soc0, 3),
             "soc_final_pct": round(p.battery.soc * 100.0, 3),
             "soc_min_pct": round(self.soc_min, 3),

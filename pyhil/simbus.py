@@ -31,83 +31,117 @@ class SimBus:
         self.names = {m.frame_id: m.name for m in self.db.messages}
         self._counter = {m.frame_id: 0 for m in self.msgs}
         self._id_bytes = {m.frame_id: bytes((m.frame_id & 0xFF, m.frame_id >> 8)) for m in self.msgs}
-        self._pt = self.db.get_message_by_frame_id(0x100)
-        self._aux = self.db.get_message_by_frame_id(0x101)
-        self._status = self.db.get_message_by_frame_id(0x300)
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._enc_cache: dict[int, tuple] = {}
+        self._dec_cache: dict[int, tuple] = {}
         self.pending = Commands()
+        self._acc = [0.0]
+        src = self._sources()
+        # (message, cycle, id, id bytes, names, values function), in sending order.
+        self._plan = [(m, m.cycle_time, m.frame_id, bytes((m.frame_id & 0xFF, m.frame_id >> 8)),
+                       src[m.name][0], src[m.name][1]) for m in self.msgs]
         self.modes = (0, 0, 0.0)
         self._k = 0
 
-    def _values(self, name: str, acc: float) -> dict[str, float]:
+    def _sources(self):
+        """Per rig message: the signal names and a function giving their values now."""
         p = self.plant
-        n = p.body.shaft_rpm()
-        if name == "DRV_Pedal":
-            return {"acc_pedal_pml": max(acc, 0.0) * 100.0, "brk_pedal_pml": max(-acc, 0.0) * 100.0,
-                    "charge_event": 0}
-        if name == "CHS_Speed":
-            return {"veh_spd_c01kmh": p.body.v_mps * 3.6}
-        if name == "TMC_Status":
-            return {"tm_spd_rpm": n, "tm_trq_act_dNm": p.tm_trq_Nm, "tm_fault": 0}
-        if name == "TMC_Limits":
-            t = p.tm.max_torque_Nm(n)
-            return {"tm_trq_mot_max_dNm": t, "tm_trq_gen_max_dNm": t}
-        if name == "ISG_Status":
-            return {"isg_spd_rpm": p.eng_spd_rpm, "isg_trq_act_dNm": p.isg_trq_Nm, "isg_fault": 0}
-        if name == "ISG_Limits":
+        body, bat = p.body, p.battery
+
+        def bms_status():
+            v = bat.voc_V
+            return (min(max(bat.soc * 100.0, 0.0), 100.0), v, max(min(p.batt_W / v, 3276.0), -3276.0))
+
+        def bms_limits():
+            p_dis, p_chg = bat.power_limits_W()
+            return (min(p_dis / 1e3, 6553.0), min(p_chg / 1e3, 6553.0))
+
+        def tmc_limits():
+            t = p.tm.max_torque_Nm(body.shaft_rpm())
+            return (t, t)
+
+        def isg_limits():
             t = p.isg.max_torque_Nm(p.eng_spd_rpm)
-            return {"isg_trq_mot_max_dNm": t, "isg_trq_gen_max_dNm": t}
-        if name == "ECU_Status":
-            return {"eng_spd_rpm": p.eng_spd_rpm, "eng_trq_act_dNm": p.eng_trq_Nm,
-                    "eng_running": int(p.eng_trq_Nm > 0.0)}
-        if name == "BMS_Status":
-            b = p.battery
-            v = b.voc(b.soc)
-            return {"soc_c01pct": min(max(b.soc * 100.0, 0.0), 100.0), "pack_v_dV": v,
-                    "pack_i_dA": max(min(p.batt_W / v, 3276.0), -3276.0)}
-        p_dis, p_chg = p.battery.power_limits_W()
-        return {"p_dis_max_hW": min(p_dis / 1e3, 6553.0), "p_chg_max_hW": min(p_chg / 1e3, 6553.0),
-                "alive_counter": 0, "checksum": 0}
+            return (t, t)
+
+        acc = self._acc
+        return {
+            "DRV_Pedal": (("acc_pedal_pml", "brk_pedal_pml", "charge_event"),
+                          lambda: (acc[0] * 100.0 if acc[0] > 0 else 0.0, -acc[0] * 100.0 if acc[0] < 0 else 0.0, 0)),
+            "CHS_Speed": (("veh_spd_c01kmh",), lambda: (body.v_mps * 3.6,)),
+            "TMC_Status": (("tm_spd_rpm", "tm_trq_act_dNm", "tm_fault"),
+                           lambda: (body.shaft_rpm(), p.tm_trq_Nm, 0)),
+            "TMC_Limits": (("tm_trq_mot_max_dNm", "tm_trq_gen_max_dNm"), tmc_limits),
+            "ISG_Status": (("isg_spd_rpm", "isg_trq_act_dNm", "isg_fault"),
+                           lambda: (p.eng_spd_rpm, p.isg_trq_Nm, 0)),
+            "ISG_Limits": (("isg_trq_mot_max_dNm", "isg_trq_gen_max_dNm"), isg_limits),
+            "ECU_Status": (("eng_spd_rpm", "eng_trq_act_dNm", "eng_running"),
+                           lambda: (p.eng_spd_rpm, p.eng_trq_Nm, int(p.eng_trq_Nm > 0.0))),
+            "BMS_Status": (("soc_c01pct", "pack_v_dV", "pack_i_dA"), bms_status),
+            "BMS_Limits": (("p_dis_max_hW", "p_chg_max_hW"), bms_limits),
+        }
 
     def step(self, t: float, acc: float, cmd: Commands) -> tuple[int, int, float]:
         """One 10 ms slot. Fills `cmd` with the commands decoded in the previous slot."""
         ms = self._k * 10
         self._k += 1
         rx = self.vcu.rx_frame
-        for m in self.msgs:
-            if ms % m.cycle_time:
+        stats = self.stats
+        stats.new_slot(t)
+        rows = stats.rows
+        enc_cache = self._enc_cache
+        counter = self._counter
+        self._acc[0] = acc
+        for m, cycle, fid, id_bytes, names, values in self._plan:
+            if ms % cycle:
                 continue
-            fid = m.frame_id
-            values = self._values(m.name, acc)
-            values["alive_counter"] = c = self._counter[fid]
-            values["checksum"] = 0
-            self._counter[fid] = (c + 1) & 0x0F
-            data = bytearray(m.encode(values, strict=False, padding=False))
-            data[-1] = crc8_j1850(self._id_bytes[fid] + bytes(data[:-1]))
-            data = bytes(data)
+            key = values()
+            hit = enc_cache.get(fid)
+            if hit is not None and hit[0] == key:
+                body = hit[1]
+            else:  # cantools encodes; identical values reuse the last encoding
+                sig = dict(zip(names, key, strict=True))
+                sig["alive_counter"] = sig["checksum"] = 0
+                body = m.encode(sig, strict=False, padding=False)
+                enc_cache[fid] = (key, body)
+            c = counter[fid]
+            counter[fid] = (c + 1) & 0x0F
+            head = body[:-2] + bytes(((body[-2] & 0x0F) | (c << 4),))
+            data = head + bytes((crc8_j1850(id_bytes + head),))
             rx(fid, data)
-            self.stats.add(t, 0, fid, data)
+            rows.append((t, 0, fid, data))
         tx = self.vcu.task_10ms()
         # Sample and hold: what the plant acts on now is what arrived last slot.
-        cmd.__dict__.update(self.pending.__dict__)
+        pend = self.pending
+        cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm = pend.tm_trq_Nm, pend.isg_trq_Nm, pend.eng_trq_Nm
+        cmd.eng_spd_req_rpm, cmd.brk_wheel_Nm = pend.eng_spd_req_rpm, pend.brk_wheel_Nm
+        cmd.eng_on, cmd.clutch = pend.eng_on, pend.clutch
         for fid, data in tx:
-            self.stats.add(t, 1, fid, data)
+            rows.append((t, 1, fid, data))
+            d = self._decode(fid, data)
             if fid == 0x100:
-                d = self._pt.decode(data, decode_choices=False)
-                pend = self.pending
                 pend.tm_trq_Nm = d["tm_trq_req_dNm"]
                 pend.isg_trq_Nm = d["isg_trq_req_dNm"]
                 pend.eng_trq_Nm = d["eng_trq_req_dNm"]
                 pend.eng_on = bool(d["eng_on_req"])
                 pend.clutch = bool(d["clutch_req"])
             elif fid == 0x101:
-                d = self._aux.decode(data, decode_choices=False)
-                self.pending.brk_wheel_Nm = d["brk_fric_req_daNm"]
-                self.pending.eng_spd_req_rpm = d["eng_spd_req_rpm"]
+                pend.brk_wheel_Nm = d["brk_fric_req_daNm"]
+                pend.eng_spd_req_rpm = d["eng_spd_req_rpm"]
                 self.modes = (int(d["energy_mode"]), int(d["work_mode"]), self.modes[2])
             elif fid == 0x300:
-                d = self._status.decode(data, decode_choices=False)
                 self.modes = (self.modes[0], self.modes[1], d["td_dNm"])
         return self.modes
+
+    def _decode(self, fid: int, data: bytes) -> dict:
+        """cantools decodes; a payload equal but for counter and checksum reuses it."""
+        key = data[:-2] + bytes((data[-2] & 0x0F,))
+        hit = self._dec_cache.get(fid)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        d = self._by_id[fid].decode(data, decode_choices=False)
+        self._dec_cache[fid] = (key, d)
+        return d
 
     def statistics(self) -> dict:
         return self.stats.result(self.names)

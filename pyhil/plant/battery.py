@@ -34,12 +34,16 @@ class Battery:
         self.limited = False
         self._refresh()
 
+    SOC_REFRESH = 1e-4  # Voc and R change by far less than their accuracy within 0.01 %
+
     def _refresh(self) -> None:
-        """Voc and R at the present SoC, looked up once per step."""
+        """Voc and R at the present SoC, looked up again when the SoC has moved."""
         soc = self.soc
+        self._soc_at_refresh = soc
         self.voc_V = self.voc(soc)
         self.rdis_ohm = self.r_dis(soc)
         self.rchg_ohm = self.r_chg(soc)
+        self._limits = self._compute_limits()
 
     def current_for_power(self, p_W: float) -> tuple[float, bool]:
         """Eq. 11: I = (Voc - sqrt(Voc^2 - 4 R P)) / 2R; beyond the pack's maximum
@@ -61,11 +65,15 @@ class Battery:
         self.soc -= i * dt_s * eta / (self.capacity_Ah * 3600.0)  # eq. 13
         self.energy_kWh += voc * i * dt_s / 3.6e6
         self.current_A, self.voltage_V, self.limited = i, voc - i * r, limited
-        self._refresh()
+        if abs(self.soc - self._soc_at_refresh) > self.SOC_REFRESH:
+            self._refresh()
         return limited
 
     def power_limits_W(self) -> tuple[float, float]:
         """(discharge, charge) power at the current limits, tapered near empty/full."""
+        return self._limits
+
+    def _compute_limits(self) -> tuple[float, float]:
         voc = self.voc_V
         p_dis = voc * self.i_dis_max_A - self.i_dis_max_A ** 2 * self.rdis_ohm
         p_chg = voc * self.i_chg_max_A + self.i_chg_max_A ** 2 * self.rchg_ohm

@@ -19,14 +19,19 @@ class Machine:
         self.eta = Lut2(mmap.speed_rpm, mmap.torque_Nm, mmap.efficiency)
         self._max = Lut1(mmap.max_speed_rpm, mmap.max_torque_Nm)
         self.n_max_rpm = float(mmap.max_speed_rpm[-1])
+        self._memo = (-1.0, 0.0)  # the same speed is asked several times per step
 
     def max_torque_Nm(self, n_rpm: float) -> float:
-        n = abs(n_rpm)
-        return 0.0 if n > self.n_max_rpm else self._max(n)
+        n = n_rpm if n_rpm >= 0.0 else -n_rpm
+        if n == self._memo[0]:
+            return self._memo[1]
+        t = 0.0 if n > self.n_max_rpm else self._max(n)
+        self._memo = (n, t)
+        return t
 
     def torque_Nm(self, cmd_Nm: float, n_rpm: float) -> float:
         lim = self.max_torque_Nm(n_rpm)
-        return max(-lim, min(lim, cmd_Nm))
+        return lim if cmd_Nm > lim else -lim if cmd_Nm < -lim else cmd_Nm
 
     def elec_power_W(self, t_Nm: float, n_rpm: float) -> float:
         mech = t_Nm * n_rpm * math.pi / 30.0

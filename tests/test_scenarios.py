@@ -1,0 +1,89 @@
+"""Scenario and cycle files: good ones load, bad ones are refused naming file and field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pyhil.cycles import load_cycle
+from pyhil.maps import DataFileError
+from pyhil.scenario import ScenarioError, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_shipped_scenarios_load(path):
+    sc = load_scenario(path)
+    assert sc.cycle.duration_s > 0
+
+
+def test_ccbc_matches_its_published_figures():
+    c = load_cycle("ccbc")
+    assert c.duration_s == 1313 and c.distance_km == pytest.approx(5.898, abs=0.002)
+    assert c.speed_kmh.max() == 60.0
+    r = c.repeated(3)
+    assert r.duration_s == 3 * 1314 - 1 and r.distance_km == pytest.approx(3 * 5.898, abs=0.01)
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+BASE = '[cycle]\nname = "ccbc"\n[battery]\nsoc_initial_pct = 50\n'
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("not toml = = =", "not valid TOML"),
+    ('[cycle]\nname = "ccbc"\n', "missing section [battery]"),
+    (BASE + "[vehicle]\nmass = 3\n", "unknown field 'vehicle.mass'"),
+    (BASE + "[run]\nbus = 'canoe'\n", "run.bus"),
+    (BASE.replace("50", "150"), "battery.soc_initial_pct"),
+    (BASE.replace("50", '"half"'), "battery.soc_initial_pct' has the wrong type"),
+    (BASE + "[vehicle]\ngrade_pct = 40\n", "vehicle.grade_pct"),
+    ('[cycle]\nname = "nope"\n[battery]\nsoc_initial_pct = 50\n', "cycle.name"),
+    ('[cycle]\nname = "ccbc"\npath = "x.csv"\n[battery]\nsoc_initial_pct = 50\n', "exactly one"),
+    ("[bogus]\n" + BASE, "unknown section or field 'bogus'"),
+])
+def test_bad_scenarios(tmp_path, text, needle):
+    p = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    assert str(p) in str(exc.value) and needle in str(exc.value)
+
+
+@pytest.mark.parametrize("rows, needle", [
+    ("0,0\n1,5\n20,5\n", "gap of 19 s"),
+    ("0,0\n1,-3\n", "negative speed_kmh"),
+    ("0,0\n1,x\n", "not a number"),
+    ("0,0\n0,5\n", "increase strictly"),
+    ("0,0\n1,500\n", "beyond"),
+])
+def test_bad_cycles_name_file_and_line(tmp_path, rows, needle):
+    csv = tmp_path / "c.csv"
+    csv.write_text("time_s,speed_kmh\n" + rows)
+    with pytest.raises(DataFileError) as exc:
+        load_cycle(csv)
+    assert f"{csv}:" in str(exc.value) and needle in str(exc.value)
+
+
+def test_cycle_by_path_relative_to_scenario(tmp_path):
+    (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,0\n1,10\n2,10\n3,0\n")
+    sc = load_scenario(write(tmp_path, '[cycle]\npath = "c.csv"\nrepetitions = 2\n[battery]\nsoc_initial_pct = 40\n'))
+    assert sc.cycle.duration_s == 7.0
+
+
+def test_cli_reports_bad_scenario_without_traceback(tmp_path):
+    p = write(tmp_path, "[cycle]\nname = 3\n")
+    r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(p), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "cycle.name" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(tmp_path / "none.toml"), "--out", "x"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "not found" in r.stderr
