@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross lint test test-long bench demo clean
+.PHONY: help setup gen check-gen build cross lint test test-long bench demo paper clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -52,7 +52,13 @@ test-long: ## the tests with many more hypothesis examples
 demo: build ## the main job for now: a scripted drive through every energy and work mode
 	$(PY) -m pyhil demo
 
-bench: build cross ## instructions per 10 ms step (callgrind) and ARM sizes of the core
+paper: build ## the paper's runs (section 6) with reports in results/, and Table 3
+	$(PY) -m pyhil run scenarios/paper_3x_ccbc_10Ah.toml --out results/paper_3x
+	$(PY) -m pyhil run scenarios/paper_3x_ccbc_10Ah.toml --bus sim --out results/paper_3x_sim
+	$(PY) -m pyhil run scenarios/paper_19x_ccbc_72Ah.toml --out results/paper_19x
+	$(PY) -m pyhil compare results/paper_3x results/paper_3x_sim
+
+bench: build cross ## instructions per step (callgrind), rig speed per CCBC (ideal, sim), ARM sizes
 	$(PY) -m pyhil.bench
 
 clean: ## remove build outputs (keeps .venv)

@@ -44,6 +44,22 @@ def arm_sizes(cpu: str) -> tuple[int, int, int] | None:
     return int(text), int(data), int(bss)
 
 
+def rig_wall_s(bus: str) -> float:
+    """Wall seconds of one closed-loop CCBC, best of three (no report, no progress bar)."""
+    from dataclasses import replace
+
+    from .cycles import load_cycle
+    from .runner import Loop
+    from .scenario import load_scenario
+
+    sc = replace(load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml"), cycle=load_cycle("ccbc"))
+    best = float("inf")
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(3 if bus == "ideal" else 1):
+            best = min(best, Loop(sc, bus).run(Path(tmp)).summary["wall_s"])
+    return best
+
+
 def main() -> int:
     if not shutil.which("valgrind"):
         print("bench: valgrind missing: apt-get install valgrind", file=sys.stderr)
@@ -54,6 +70,11 @@ def main() -> int:
     verdict = "ok" if per_step <= GOAL_INSTR_PER_STEP else "OVER GOAL"
     print(f"vcu_step, x86-64 -O2: {per_step:.0f} instructions per 10 ms step "
           f"(mean over {steps} demo steps; goal <= {GOAL_INSTR_PER_STEP}: {verdict})")
+    for bus, goal in (("ideal", 1000), ("sim", 200)):
+        wall = rig_wall_s(bus)
+        speed = 1313.0 / wall
+        print(f"rig, {bus:5s} bus: {wall:.2f} s wall per simulated CCBC (1313 s): {speed:.0f}x real time "
+              f"(goal >= {goal}x: {'ok' if speed >= goal else 'BELOW GOAL'})")
     for cpu in ("cortex-m4", "cortex-m0plus"):
         sizes = arm_sizes(cpu)
         if sizes:

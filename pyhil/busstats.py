@@ -126,10 +126,7 @@ class BusStats:
         for fid in np.unique(ids_k):
             t = start[ids_k == fid]
             prev = self._last_start.get(int(fid))
-            if prev is not None:
-                t_all = np.r_[prev, t]
-            else:
-                t_all = t
+            t_all = np.r_[prev, t] if prev is not None else t
             self._last_start[int(fid)] = float(t[-1])
             if t_all.size < 2:
                 continue

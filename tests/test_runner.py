@@ -39,7 +39,7 @@ def runs(tmp_path_factory, lib):
 
 
 def test_outputs_written(runs):
-    for bus, (d, res) in runs.items():
+    for bus, (d, _res) in runs.items():
         s = json.loads((d / "summary.json").read_text())
         assert set(s) >= SUMMARY_KEYS and s["complete"] and s["bus"] == bus
         rows = list(csv.DictReader((d / "trace.csv").open()))
