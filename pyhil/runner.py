@@ -176,24 +176,31 @@ class _Stats:
     def step(self, t: float, v_ref_mps: float, modes: tuple) -> None:
         p = self.loop.plant
         soc = p.battery.soc * 100.0
-        self.soc_min = min(self.soc_min, soc)
-        self.soc_max = max(self.soc_max, soc)
+        if soc < self.soc_min:
+            self.soc_min = soc
+        elif soc > self.soc_max:
+            self.soc_max = soc
         em = modes[0]
-        if self.mode is not None and em != self.mode:
-            self.switches.append({"t_s": round(t, 2), "from": EnergyMode(self.mode).name,
-                                  "to": EnergyMode(em).name})
-        self.mode = em
-        e = abs(v_ref_mps - p.body.v_mps) * 3.6
-        self.err_max = max(self.err_max, e)
+        if em != self.mode:
+            if self.mode is not None:
+                self.switches.append({"t_s": round(t, 2), "from": EnergyMode(self.mode).name,
+                                      "to": EnergyMode(em).name})
+            self.mode = em
+        v = p.body.v_mps
+        e = (v_ref_mps - v) * 3.6
+        e = e if e >= 0.0 else -e
+        if e > self.err_max:
+            self.err_max = e
         self.err_sq += e * e
         self.n += 1
-        self.distance_m += p.body.v_mps * DT_S
-        if p.eng_trq_Nm > 0.0:
+        self.distance_m += v * DT_S
+        te = p.eng_trq_Nm
+        if te > 0.0:
             n = p.eng_spd_rpm
             self.engine_on_steps += 1
-            if self.loop.te_min(n) - 1.0 <= p.eng_trq_Nm <= self.loop.te_max(n) + 1.0:
+            if self.loop.te_min(n) - 1.0 <= te <= self.loop.te_max(n) + 1.0:
                 self.engine_in_area += 1
-            if p.engine.bsfc(n, p.eng_trq_Nm) <= 230.0:
+            if p.engine.bsfc(n, te) <= 230.0:
                 self.engine_bsfc_ok += 1
 
     def trace_row(self, t: float, v_ref_mps: float, modes: tuple, acc: float) -> tuple:

@@ -17,9 +17,10 @@ class Longitudinal:
         self.k_aero = vehicle.drag_coeff * vehicle.frontal_area_m2 / 21.15  # N per (km/h)^2
         self.inertia_kg = vehicle.rotating_mass_factor * mass_kg
         self.v_mps = 0.0
+        self._rpm_per_mps = vehicle.final_drive_ratio / vehicle.wheel_radius_m * 30.0 / math.pi
 
     def shaft_rpm(self) -> float:
-        return self.v_mps / self.p.wheel_radius_m * self.p.final_drive_ratio * 30.0 / math.pi
+        return self.v_mps * self._rpm_per_mps
 
     def drive_force_N(self, shaft_trq_Nm: float) -> float:
         """Eq. 15; driveline losses on the way to the wheels, and back when braking."""
