@@ -14,7 +14,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +40,6 @@ class RunResult:
     summary: dict
     trace_path: Path
     bus_stats: dict | None = None
-    extra: dict = field(default_factory=dict)
 
 
 class Trace:
