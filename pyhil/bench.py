@@ -55,7 +55,7 @@ def rig_wall_s(bus: str) -> float:
     sc = replace(load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml"), cycle=load_cycle("ccbc"))
     best = float("inf")
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(3 if bus == "ideal" else 1):
+        for _ in range(3):
             best = min(best, Loop(sc, bus).run(Path(tmp)).summary["wall_s"])
     return best
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes as C
 import os
+import struct
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -151,12 +152,19 @@ class RawCalib(C.Structure):
     ]
 
 
+VCU_TX_MAX = 4  # VCU_TX_QUEUE_LEN
+
+
 class RawRxStats(C.Structure):
     _fields_ = [("unknown_id", C.c_uint32), ("bad_length", C.c_uint32), ("bad_e2e", C.c_uint32)]
 
 
 class RawFrame(C.Structure):
     _fields_ = [("id", C.c_uint16), ("dlc", C.c_uint8), ("data", C.c_uint8 * 8)]
+
+
+# vcu_frame_t: uint16 id, uint8 dlc, uint8 data[8], one byte of padding (checked below).
+_FRAME = struct.Struct("<HB8sx")
 
 
 def _clip(x: float, lo: int, hi: int) -> int:
@@ -250,6 +258,8 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     for fn in ("vcu_sizeof_ctx", "vcu_sizeof_inputs", "vcu_sizeof_outputs", "vcu_sizeof_calib"):
         getattr(lib, fn).restype = C.c_uint32
         getattr(lib, fn).argtypes = []
+    if C.sizeof(RawFrame) != _FRAME.size:
+        raise BindingError("vcu_frame_t layout differs from the binding's packed form")
     for name, mirror in (("inputs", RawInputs), ("outputs", RawOutputs), ("calib", RawCalib)):
         size = getattr(lib, f"vcu_sizeof_{name}")()
         if size != C.sizeof(mirror):
@@ -267,6 +277,10 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     lib.vcu_task_10ms.restype = None
     lib.vcu_tx_pop.argtypes = [C.c_void_p, C.POINTER(RawFrame)]
     lib.vcu_tx_pop.restype = C.c_uint8
+    lib.vcu_rx_frames.argtypes = [C.c_void_p, C.c_char_p, C.c_uint32]
+    lib.vcu_rx_frames.restype = None
+    lib.vcu_tx_frames.argtypes = [C.c_void_p, C.c_void_p, C.c_uint32]
+    lib.vcu_tx_frames.restype = C.c_uint32
     lib.vcu_rx_stats.argtypes = [C.c_void_p, C.POINTER(RawRxStats)]
     lib.vcu_rx_stats.restype = None
     lib.vcu_last_outputs.argtypes = [C.c_void_p, C.POINTER(RawOutputs)]
@@ -289,6 +303,7 @@ class Vcu:
         self._raw_in = RawInputs()
         self._raw_out = RawOutputs()
         self._frame = RawFrame()
+        self._txbuf = C.create_string_buffer(C.sizeof(RawFrame) * VCU_TX_MAX)
         self.reset()
 
     @staticmethod
@@ -313,6 +328,22 @@ class Vcu:
 
     def rx_frame(self, frame_id: int, data: bytes) -> None:
         self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data))
+
+    def rx_frames(self, frames: list[tuple[int, bytes]]) -> None:
+        """Hand in a block of frames with one call (vcu_rx_frames)."""
+        buf = b"".join(_FRAME.pack(fid, len(d), d) for fid, d in frames)
+        self._lib.vcu_rx_frames(self._ctx, buf, len(frames))
+
+    def task_10ms_batch(self) -> list[tuple[int, bytes]]:
+        """task_10ms, collecting the frames with one call (vcu_tx_frames)."""
+        self._lib.vcu_task_10ms(self._ctx)
+        n = self._lib.vcu_tx_frames(self._ctx, self._txbuf, VCU_TX_MAX)
+        raw = self._txbuf.raw
+        out = []
+        for i in range(n):
+            fid, dlc, data = _FRAME.unpack_from(raw, i * _FRAME.size)
+            out.append((fid, data[:dlc]))
+        return out
 
     def task_10ms(self) -> list[tuple[int, bytes]]:
         """Run the 10 ms task; return the frames it sends as (id, payload)."""

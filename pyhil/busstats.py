@@ -13,48 +13,91 @@ import numpy as np
 
 from .busload import UNSTUFFED_TAIL_BITS
 
+# Stuffing as a finite-state machine over chunks of bits. State: the last bit and how
+# many equal bits end the stream so far (after stuffing), 0..9 as 5 * bit + (run - 1);
+# state 10 is the start. For a chunk of k bits (MSB first) the tables give the state
+# after it and the stuff bits inserted inside it.
+_START = 10
+
+
+def _chunk_tables(k: int) -> tuple[np.ndarray, np.ndarray]:
+    nxt = np.zeros((11, 1 << k), dtype=np.int64)
+    cnt = np.zeros((11, 1 << k), dtype=np.int64)
+    for st in range(11):
+        for v in range(1 << k):
+            last, run = (None, 0) if st == _START else (st // 5, st % 5 + 1)
+            n = 0
+            for i in range(k - 1, -1, -1):
+                b = (v >> i) & 1
+                run = run + 1 if b == last else 1
+                last = b
+                if run == 5:
+                    n += 1
+                    last, run = 1 - b, 1
+            nxt[st, v] = 5 * last + run - 1
+            cnt[st, v] = n
+    return nxt.astype(np.int32), cnt.astype(np.int32)
+
+
+_STUFF = {k: _chunk_tables(k) for k in (3, 7, 8)}
+
+
+def _crc15_table() -> np.ndarray:
+    t = np.zeros(256, dtype=np.int64)
+    for byte in range(256):
+        crc = byte << 7
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x4599) if crc & 0x4000 else crc << 1
+            crc &= 0x7FFF
+        t[byte] = crc
+    return t.astype(np.int32)
+
+
+_CRC_T = _crc15_table()
+
 
 def frame_bits_batch(ids: np.ndarray, dlcs: np.ndarray, data: np.ndarray) -> np.ndarray:
-    """Exact bits on the wire of standard data frames; data is (N, 8) uint8."""
-    n = ids.size
-    head = np.zeros((n, 19), dtype=np.uint8)  # SOF, 11 ID bits, RTR, IDE, r0, 4 DLC bits
-    for i in range(11):
-        head[:, 1 + i] = (ids >> (10 - i)) & 1
-    for i in range(4):
-        head[:, 15 + i] = (dlcs >> (3 - i)) & 1
-    payload = np.unpackbits(data.astype(np.uint8), axis=1)  # MSB first, (N, 64)
-    bits = np.concatenate([head, payload], axis=1)
-    length = 19 + 8 * dlcs.astype(np.int64)  # bits before the CRC
-    # CRC-15 over the first `length` bits of each row.
-    crc = np.zeros(n, dtype=np.int64)
-    for pos in range(bits.shape[1]):
-        active = pos < length
-        nxt = bits[:, pos] ^ ((crc >> 14) & 1)
-        new = (crc << 1) & 0x7FFF
-        new = np.where(nxt == 1, new ^ 0x4599, new)
-        crc = np.where(active, new, crc)
-    crc_bits = np.stack([(crc >> (14 - i)) & 1 for i in range(15)], axis=1).astype(np.uint8)
-    total = length + 15
-    # Lay the CRC right after each frame's own data.
-    full = np.zeros((n, 19 + 64 + 15), dtype=np.uint8)
-    full[:, : bits.shape[1]] = bits
-    rows = np.arange(n)[:, None]
-    full[rows, length[:, None] + np.arange(15)[None, :]] = crc_bits
-    # Stuffing scan.
-    stuffed = np.zeros(n, dtype=np.int64)
-    run = np.zeros(n, dtype=np.int64)
-    last = np.full(n, 2, dtype=np.int64)
-    for pos in range(full.shape[1]):
-        active = pos < total
-        b = full[:, pos].astype(np.int64)
-        same = b == last
-        run = np.where(active, np.where(same, run + 1, 1), run)
-        last = np.where(active, b, last)
-        hit = active & (run == 5)
-        stuffed += hit
-        run = np.where(hit, 1, run)
-        last = np.where(hit, 1 - b, last)
-    return total + stuffed + UNSTUFFED_TAIL_BITS
+    """Exact bits on the wire of standard data frames; data is (N, 8) uint8.
+
+    The 19 header bits (SOF, identifier, RTR, IDE, r0, DLC) are fed as a 3-bit chunk
+    and two bytes, so CRC and stuffing run byte-wise with lookup tables."""
+    ids = ids.astype(np.int32)
+    dlcs = dlcs.astype(np.int32)
+    header = (ids << 7) | dlcs  # 19 bits: SOF = 0, ID, RTR = IDE = r0 = 0, DLC
+    chunks = [((header >> 16) & 0x7, 3), ((header >> 8) & 0xFF, 8), (header & 0xFF, 8)]
+    crc = np.zeros(ids.size, dtype=np.int32)
+    state = np.full(ids.size, _START, dtype=np.int32)
+    stuffed = np.zeros(ids.size, dtype=np.int32)
+
+    def feed(value: np.ndarray, k: int, active: np.ndarray | None = None) -> None:
+        nonlocal state, stuffed
+        nxt, cnt = _STUFF[k]
+        if active is None:
+            stuffed = stuffed + cnt[state, value]
+            state = nxt[state, value]
+        else:
+            stuffed = stuffed + np.where(active, cnt[state, value], 0)
+            state = np.where(active, nxt[state, value], state)
+
+    # CRC over the header: 3 bits one at a time, then two bytes.
+    for i in range(2, -1, -1):
+        bit = (header >> (16 + i)) & 1
+        crc = ((crc << 1) & 0x7FFF) ^ np.where(((crc >> 14) & 1) ^ bit, 0x4599, 0)
+    for value, k in chunks:
+        if k == 8:
+            crc = ((crc << 8) & 0x7FFF) ^ _CRC_T[((crc >> 7) ^ value) & 0xFF]
+        feed(value, k)
+    d = data.astype(np.int32)
+    for i in range(8):
+        active = dlcs > i
+        if not active.any():
+            break
+        byte = d[:, i]
+        crc = np.where(active, ((crc << 8) & 0x7FFF) ^ _CRC_T[((crc >> 7) ^ byte) & 0xFF], crc)
+        feed(byte, 8, active)
+    feed((crc >> 7) & 0xFF, 8)
+    feed(crc & 0x7F, 7)
+    return (34 + 8 * dlcs + stuffed + UNSTUFFED_TAIL_BITS).astype(np.int64)
 
 
 class BusStats:
@@ -68,6 +111,7 @@ class BusStats:
         self.cycle_ms = cycle_ms
         self.rows: list[tuple[float, int, int, bytes]] = []  # (slot t, order, id, data)
         self._batch = 0
+        self._pad = {n: bytes(8 - n) for n in range(9)}
         self.window_load_pct: list[float] = []
         self.window_frames: list[int] = []
         self._last_start: dict[int, float] = {}
@@ -94,11 +138,13 @@ class BusStats:
         if not n:
             return
         self.rows = []
-        slot = np.fromiter((r[0] for r in rows), float, n)
-        order = np.fromiter((r[1] for r in rows), np.int64, n)
-        ids = np.fromiter((r[2] for r in rows), np.int64, n)
-        dlcs = np.fromiter((len(r[3]) for r in rows), np.int64, n)
-        data = np.frombuffer(b"".join(r[3].ljust(8, b"\0") for r in rows), dtype=np.uint8).reshape(n, 8)
+        slot_l, order_l, ids_l, data_l = zip(*rows, strict=True)
+        slot = np.array(slot_l)
+        order = np.array(order_l, dtype=np.int64)
+        ids = np.array(ids_l, dtype=np.int64)
+        dlcs = np.array([len(x) for x in data_l], dtype=np.int64)
+        pad = self._pad
+        data = np.frombuffer(b"".join([x + pad[len(x)] for x in data_l]), dtype=np.uint8).reshape(n, 8)
         bits = frame_bits_batch(ids, dlcs, data)
         win = np.floor(slot + 1e-9).astype(np.int64)
         w0 = int(win.min())

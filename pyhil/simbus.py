@@ -85,7 +85,7 @@ class SimBus:
         """One 10 ms slot. Fills `cmd` with the commands decoded in the previous slot."""
         ms = self._k * 10
         self._k += 1
-        rx = self.vcu.rx_frame
+        block = []
         stats = self.stats
         stats.new_slot(t)
         rows = stats.rows
@@ -97,20 +97,24 @@ class SimBus:
                 continue
             key = values()
             hit = enc_cache.get(fid)
-            if hit is not None and hit[0] == key:
-                body = hit[1]
-            else:  # cantools encodes; identical values reuse the last encoding
+            if hit is None or hit[0] != key:
+                # cantools encodes; identical values reuse the encoding, and each of the
+                # 16 counter values its sealed frame.
                 sig = dict(zip(names, key, strict=True))
                 sig["alive_counter"] = sig["checksum"] = 0
-                body = m.encode(sig, strict=False, padding=False)
-                enc_cache[fid] = (key, body)
+                hit = (key, m.encode(sig, strict=False, padding=False), [None] * 16)
+                enc_cache[fid] = hit
             c = counter[fid]
             counter[fid] = (c + 1) & 0x0F
-            head = body[:-2] + bytes(((body[-2] & 0x0F) | (c << 4),))
-            data = head + bytes((crc8_j1850(id_bytes + head),))
-            rx(fid, data)
+            data = hit[2][c]
+            if data is None:
+                body = hit[1]
+                head = body[:-2] + bytes(((body[-2] & 0x0F) | (c << 4),))
+                data = hit[2][c] = head + bytes((crc8_j1850(id_bytes + head),))
+            block.append((fid, data))
             rows.append((t, 0, fid, data))
-        tx = self.vcu.task_10ms()
+        self.vcu.rx_frames(block)
+        tx = self.vcu.task_10ms_batch()
         # Sample and hold: what the plant acts on now is what arrived last slot.
         pend = self.pending
         cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm = pend.tm_trq_Nm, pend.isg_trq_Nm, pend.eng_trq_Nm

@@ -55,3 +55,21 @@ def test_periodic_load_at_most_30_percent():
     assert r["load_worst_pct"] <= 30.0
     assert r["load_zero_payload_pct"] <= r["load_worst_pct"]
     assert r["load_worst_pct"] > 10.0, "the traffic is real, not empty"
+
+
+def test_vectorised_frame_bits_equal_the_scalar_count():
+    import random
+
+    import numpy as np
+
+    from pyhil.busstats import frame_bits_batch
+
+    rng = random.Random(7)
+    rows = [(rng.randrange(0x800), bytes(rng.choice([0, 0xFF, rng.randrange(256)]) for _ in range(rng.randrange(9))))
+            for _ in range(3000)]
+    ids = np.array([r[0] for r in rows])
+    dlcs = np.array([len(r[1]) for r in rows])
+    data = np.zeros((len(rows), 8), np.uint8)
+    for i, (_, d) in enumerate(rows):
+        data[i, : len(d)] = list(d)
+    assert frame_bits_batch(ids, dlcs, data).tolist() == [frame_bits(i, d) for i, d in rows]

@@ -278,3 +278,15 @@ def test_frame_level_runs_the_same_rules_as_signal_level(lib):
                             tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
                             isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))
         assert o == r, f"step {k}"
+
+
+def test_batch_frame_api_equals_single_frames(lib):
+    a, b = Bench(lib), Bench(lib)
+    for _ in range(50):
+        frames = [b.codec.encode(n, sig) for n, sig in b.frames().items()]
+        for fid, data in [a.codec.encode(n, sig) for n, sig in a.frames().items()]:
+            a.vcu.rx_frame(fid, data)
+        b.vcu.rx_frames(frames)
+        assert a.vcu.task_10ms() == b.vcu.task_10ms_batch()
+        a.t_ms += 10
+        b.t_ms += 10

@@ -130,3 +130,19 @@ def test_driver_anti_windup_and_range():
     assert acc == 1.0
     assert abs(d.ki * d.integral) <= d.full_scale + 1e-9, "integral frozen at the pedal's full scale"
     assert d.step(0.0, 20.0, 0.0, 0.01) < 1.0, "recovers at once when the error reverses"
+
+
+def test_uniform_grid_interpolation_equals_the_search():
+    import random
+
+    from pyhil.plant.interp import Lut2
+
+    m = maps.load_motor("tm", P)
+    fast = Lut2(m.speed_rpm, m.torque_Nm, m.efficiency)
+    slow = Lut2(m.speed_rpm, m.torque_Nm, m.efficiency)
+    slow._uniform = False
+    assert fast._uniform
+    rng = random.Random(3)
+    for _ in range(5000):
+        x, y = rng.uniform(-100, 3000), rng.uniform(-50, 1600)
+        assert fast(x, y) == pytest.approx(slow(x, y), abs=1e-12)

@@ -220,6 +220,22 @@ uint8_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame)
     return 1u;
 }
 
+void vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n)
+{
+    for (uint32_t i = 0u; i < n; i++) {
+        vcu_rx_frame(v, frames[i].id, frames[i].data, frames[i].dlc);
+    }
+}
+
+uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
+{
+    uint32_t n = 0u;
+    while ((n < max) && (vcu_tx_pop(v, &out[n]) != 0u)) {
+        n++;
+    }
+    return n;
+}
+
 void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
 {
     stats->unknown_id = v->rx_unknown_frames;

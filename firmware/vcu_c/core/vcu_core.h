@@ -151,6 +151,10 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
 void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
 void vcu_task_10ms(vcu_t *v);
 uint8_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame);
+/* Batch forms, for ports (and bindings) that move frames in blocks: hand in n frames;
+ * collect up to max frames to send, returning how many. */
+void vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n);
+uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max);
 
 typedef struct {
     uint32_t unknown_id;   /* frames of an identifier the VCU does not receive */
