@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross lint test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test lint test test-long bench demo paper clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -37,13 +37,19 @@ cross: setup ## build the core for Cortex-M4 and M0+ (arm-none-eabi), print size
 	  echo "$$cpu core (text = flash: code + const tables; data + bss = RAM; the vcu_t is the caller's):"; echo "   text    data     bss"; \
 	  arm-none-eabi-size -t $(BUILD)/$$cpu/libvcu_core.a | tail -1 | awk '{printf "%7d %7d %7d\n", $$1, $$2, $$3}'; \
 	done
+	@echo "MCU image (golden-vector runner, Cortex-M4; bss holds the static vcu_t and I/O buffers):"
+	@arm-none-eabi-size $(BUILD)/cortex-m4/vcu_golden_mcu.elf
+
+mcu-test: build cross ## the core on an emulated Cortex-M4 (QEMU mps2-an386), bit for bit against the host
+	@command -v qemu-system-arm >/dev/null || { echo "mcu-test: qemu-system-arm missing: apt-get install qemu-system-arm" >&2; exit 1; }
+	$(PY) -m pyhil.golden
 
 lint: setup ## ruff on Python, cppcheck on the firmware core
 	$(VENV)/bin/ruff check pyhil tests
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
 
-test: build cross check-gen lint ## everything: builds, generated-file check, lint, pytest
+test: build cross mcu-test check-gen lint ## everything: builds, MCU golden vectors, generated-file check, lint, pytest
 	$(PY) -m pytest -q --hypothesis-profile=$(HYPOTHESIS_PROFILE)
 
 test-long: ## the tests with many more hypothesis examples

@@ -58,4 +58,25 @@ if(NOT CMAKE_CROSSCOMPILING)
   add_executable(vcu_replay vcu_c/port/linux/replay_main.c)
   target_link_libraries(vcu_replay PRIVATE vcu_core)
   target_compile_options(vcu_replay PRIVATE ${VCU_WARNINGS})
+
+  # Golden-vector runner, host side (docs/porting.md).
+  add_executable(vcu_golden vcu_c/port/golden/golden_run.c vcu_c/port/linux/golden_host.c)
+  target_include_directories(vcu_golden PRIVATE vcu_c/port/golden)
+  target_link_libraries(vcu_golden PRIVATE vcu_core)
+  target_compile_options(vcu_golden PRIVATE ${VCU_WARNINGS})
+elseif(VCU_CPU STREQUAL "cortex-m4")
+  # Bare-metal image for QEMU's mps2-an386: the golden-vector runner over semihosting.
+  set(MCU_DIR ${CMAKE_CURRENT_SOURCE_DIR}/vcu_c/port/mcu)
+  add_executable(vcu_golden_mcu.elf vcu_c/port/golden/golden_run.c ${MCU_DIR}/golden_mcu.c
+                 ${MCU_DIR}/semihost.c ${MCU_DIR}/startup.c)
+  target_include_directories(vcu_golden_mcu.elf PRIVATE vcu_c/port/golden ${MCU_DIR})
+  target_link_libraries(vcu_golden_mcu.elf PRIVATE vcu_core c gcc)
+  target_compile_options(vcu_golden_mcu.elf PRIVATE ${VCU_WARNINGS})
+  target_link_options(vcu_golden_mcu.elf PRIVATE -T${MCU_DIR}/mps2_an386.ld -nostartfiles -nostdlib
+                      -Wl,--gc-sections)
+  add_custom_command(TARGET vcu_golden_mcu.elf POST_BUILD
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tools/check_core.py
+            --nm ${CMAKE_NM} --image $<TARGET_FILE:vcu_golden_mcu.elf>
+    COMMENT "Checking the MCU image for floating-point helpers"
+    VERBATIM)
 endif()

@@ -75,6 +75,20 @@ def main() -> int:
         speed = 1313.0 / wall
         print(f"rig, {bus:5s} bus: {wall:.2f} s wall per simulated CCBC (1313 s): {speed:.0f}x real time "
               f"(goal >= {goal}x: {'ok' if speed >= goal else 'BELOW GOAL'})")
+    try:
+        from . import golden
+
+        d = BUILD / "golden"
+        d.mkdir(parents=True, exist_ok=True)
+        golden.record_inputs(d / "inputs.bin")
+        per_tick = golden.run_mcu(d)
+        golden.run_host(d / "inputs.bin", d / "host_out.bin")
+        r = golden.compare(d / "host_out.bin", d / "mcu_out.bin", per_tick)
+        print(f"core on the emulated Cortex-M4 (QEMU -icount, resolution {per_tick:.0f}): "
+              f"{r['instr_mean']:.0f} instructions per step mean, {r['instr_max']:.0f} worst "
+              f"over {r['steps']} CCBC steps")
+    except (golden.GoldenError, OSError, subprocess.SubprocessError) as exc:
+        print(f"core on the emulated Cortex-M4: not measured: {exc}")
     for cpu in ("cortex-m4", "cortex-m0plus"):
         sizes = arm_sizes(cpu)
         if sizes:

@@ -98,7 +98,10 @@ class Loop:
         raw.p_dis_max_hW = min(65535, int(p_dis * 0.01))
         raw.p_chg_max_hW = min(65535, int(p_chg * 0.01))
 
-    def run(self, out_dir: Path, progress: Callable[[float], None] | None = None) -> RunResult:
+    def run(self, out_dir: Path, progress: Callable[[float], None] | None = None,
+            on_inputs: Callable[[RawInputs], None] | None = None) -> RunResult:
+        """`on_inputs` sees the controller's inputs of every step (ideal bus only): the
+        golden vectors of pyhil.golden are recorded through it."""
         out_dir.mkdir(parents=True, exist_ok=True)
         trace = Trace(out_dir / "trace.csv")
         p, drv, vcu = self.plant, self.driver, self.vcu
@@ -124,6 +127,8 @@ class Loop:
                 acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S)
                 if simbus is None:
                     self.sensors(acc, raw)
+                    if on_inputs is not None:
+                        on_inputs(raw)
                     o = vcu.step_raw(raw)
                     cmd.tm_trq_Nm = o.tm_trq_dNm * 0.1
                     cmd.isg_trq_Nm = o.isg_trq_dNm * 0.1

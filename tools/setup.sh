@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PKGS=(build-essential cmake python3 python3-venv python3-pip gcc-arm-none-eabi
-          libnewlib-arm-none-eabi cppcheck valgrind binutils)
+          libnewlib-arm-none-eabi cppcheck valgrind binutils qemu-system-arm)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -75,12 +75,28 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
+def check_image(nm: str, image: Path) -> int:
+    out = subprocess.run([nm, str(image)], check=True, capture_output=True, text=True).stdout
+    linked = sorted({line.split()[-1] for line in out.splitlines() if line.split()
+                     and FLOAT_HELPER.match(line.split()[-1])})
+    for sym in linked:
+        print(f"check_core: {image.name}: floating-point helper linked: {sym}", file=sys.stderr)
+    if not linked:
+        print(f"check_core: {image.name}: no floating-point helper linked")
+    return 1 if linked else 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nm", default="nm")
-    ap.add_argument("--lib", type=Path, required=True)
+    ap.add_argument("--lib", type=Path)
+    ap.add_argument("--image", type=Path, help="a linked image: no float helper may be in it")
     ap.add_argument("--ci-dir", type=Path)
     args = ap.parse_args()
+    if args.image is not None:
+        return check_image(args.nm, args.image)
+    if args.lib is None:
+        ap.error("--lib or --image")
     errors = []
     for sym in sorted(undefined_symbols(args.nm, args.lib)):
         if FLOAT_HELPER.match(sym):

@@ -236,6 +236,18 @@ uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
     return n;
 }
 
+uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max)
+{
+    uint32_t n = 0u;
+    for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
+        if ((rx_source[i] != 0u) && (n < max)) {
+            ids[n] = phsb_msgs[i].id;
+            n++;
+        }
+    }
+    return n;
+}
+
 void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
 {
     stats->unknown_id = v->rx_unknown_frames;

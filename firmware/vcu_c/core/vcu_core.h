@@ -163,6 +163,9 @@ typedef struct {
 } vcu_rx_stats_t;
 
 void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats);
+/* The identifiers the controller receives, for the port's acceptance filters;
+ * returns how many (at most max are written). */
+uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max);
 /* The commands of the last step (either API). */
 void vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out);
 
