@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test lint test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test hil lint test test-long bench demo paper clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -49,13 +49,17 @@ lint: setup ## ruff on Python, cppcheck on the firmware core
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
 
-test: build cross mcu-test check-gen lint ## everything: builds, MCU golden vectors, generated-file check, lint, pytest
+test: build cross mcu-test check-gen lint ## everything: builds, MCU vectors, generated files, lint, pytest, HIL on vcan
 	$(PY) -m pytest -q --hypothesis-profile=$(HYPOTHESIS_PROFILE)
+	@tools/hil.sh
 
 test-long: ## the tests with many more hypothesis examples
 	$(MAKE) test HYPOTHESIS_PROFILE=long
 
-demo: build ## the main job for now: a scripted drive through every energy and work mode
+hil: build ## the main job: the HIL regression on vcan0 (made here, or in a QEMU VM), report in results/hil
+	@tools/hil.sh
+
+demo: build ## a scripted drive through every energy and work mode, printing the decisions
 	$(PY) -m pyhil demo
 
 paper: build ## the paper's runs (section 6) with reports in results/, and Table 3

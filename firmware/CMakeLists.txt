@@ -59,6 +59,12 @@ if(NOT CMAKE_CROSSCOMPILING)
   target_link_libraries(vcu_replay PRIVATE vcu_core)
   target_compile_options(vcu_replay PRIVATE ${VCU_WARNINGS})
 
+  # The controller on SocketCAN (docs/hil.md). GNU extensions for the socket API.
+  add_executable(vcu_program vcu_c/port/linux/vcu_main.c)
+  target_link_libraries(vcu_program PRIVATE vcu_core)
+  target_compile_options(vcu_program PRIVATE -Wall -Wextra -Werror -Wconversion -Wsign-conversion)
+  set_target_properties(vcu_program PROPERTIES OUTPUT_NAME vcu C_EXTENSIONS ON)
+
   # Golden-vector runner, host side (docs/porting.md).
   add_executable(vcu_golden vcu_c/port/golden/golden_run.c vcu_c/port/linux/golden_host.c)
   target_include_directories(vcu_golden PRIVATE vcu_c/port/golden)

@@ -60,6 +60,34 @@ def rig_wall_s(bus: str) -> float:
     return best
 
 
+def hil_figures() -> None:
+    """Lockstep speed over python-can here (virtual bus; vcan0 where the kernel has it) and
+    the figures of the last `make hil` (in the VM on machines without vcan)."""
+    import json
+    import subprocess as sp
+    from dataclasses import replace
+
+    from .runner import Loop
+    from .scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "hil_regression.toml")
+    has_vcan = sp.run(["ip", "link", "show", "vcan0"], capture_output=True).returncode == 0
+    bus = "socketcan:vcan0" if has_vcan else "virtual:bench"
+    with tempfile.TemporaryDirectory() as tmp:
+        s = Loop(replace(sc), bus).run(Path(tmp)).summary
+    print(f"lockstep over python-can {bus}, natively: {s['sim_s'] / s['wall_s']:.1f}x real time "
+          f"({'vcan0' if has_vcan else 'no vcan on this kernel; the virtual bus instead'})")
+    checks = ROOT / "results" / "hil" / "hil_checks.json"
+    if checks.is_file():
+        c = json.loads(checks.read_text())
+        rt = c["realtime"]
+        print(f"last make hil on {c['iface']}: lockstep {c['lockstep']['lockstep_speed_x']}x real time; realtime "
+              f"period error p50 {rt['period_err_p50_us']} us, p99 {rt['period_err_p99_us']} us, "
+              f"max {rt['period_err_max_us']} us, overruns {rt['overruns']} ({checks})")
+    else:
+        print("no make hil results yet: run `make hil` for lockstep speed on vcan and realtime period error")
+
+
 def main() -> int:
     if not shutil.which("valgrind"):
         print("bench: valgrind missing: apt-get install valgrind", file=sys.stderr)
@@ -75,6 +103,7 @@ def main() -> int:
         speed = 1313.0 / wall
         print(f"rig, {bus:5s} bus: {wall:.2f} s wall per simulated CCBC (1313 s): {speed:.0f}x real time "
               f"(goal >= {goal}x: {'ok' if speed >= goal else 'BELOW GOAL'})")
+    hil_figures()
     try:
         from . import golden
 

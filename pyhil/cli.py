@@ -11,7 +11,7 @@ from .dbc import DbcError
 from .maps import DataFileError
 from .scenario import BUS_MODES, ScenarioError
 
-USER_ERRORS = (BindingError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
+USER_ERRORS = (BindingError, DbcError, DataFileError, ScenarioError, ValueError, OSError, RuntimeError)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -27,7 +27,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.trace_hz:
         sc = replace(sc, trace_hz=args.trace_hz)
     bus = args.bus or sc.bus
-    loop = Loop(sc, bus)
+    if bus not in BUS_MODES:
+        from .canrig import parse_bus
+
+        parse_bus(bus)
+    loop = Loop(sc, bus, attach=args.attach)
     bar = tqdm(total=round(loop.t_end), unit="sim-s", desc=f"{sc.name} [{bus}]", disable=args.quiet,
                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} sim-s [{elapsed}<{remaining}]")
     last = [0]
@@ -56,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a scenario closed-loop and write summary, trace and report")
     r.add_argument("scenario", type=Path)
-    r.add_argument("--bus", choices=BUS_MODES, help="ideal: signals; sim: DBC frames on a simulated bus")
+    r.add_argument("--bus", help="ideal (signals), sim (DBC frames on a simulated bus), or a python-can "
+                   "INTERFACE:CHANNEL[@BITRATE]: socketcan:vcan0, virtual:rig, slcan:/dev/ttyACM0@500000")
+    r.add_argument("--attach", action="store_true", help="with a CAN bus: use the controller already on it")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--trace-hz", type=float, help="trace rate (default 10 Hz or the scenario's)")
     r.add_argument("--no-report", action="store_true", help="skip the plots and report.md")

@@ -60,9 +60,15 @@ class Trace:
 class Loop:
     """One run. `bus` is "ideal" or "sim"."""
 
-    def __init__(self, scenario: Scenario, bus: str, params: Params | None = None, lib=None) -> None:
+    def __init__(self, scenario: Scenario, bus: str, params: Params | None = None, lib=None,
+                 attach: bool = False, inject=None) -> None:
+        """`bus`: "ideal", "sim", or a python-can INTERFACE:CHANNEL[@BITRATE] (pyhil.canrig);
+        `attach`: use a controller already on that bus; `inject(step)`: extra frames to
+        put on a real bus each step (fault tests)."""
         self.sc = scenario
         self.bus = bus
+        self.attach, self.inject = attach, inject
+        self.transport = None  # the python-can transport while a CAN run is on
         self.params = params or Params()
         self.plant = Plant(self.params, scenario.mass_kg, scenario.grade_pct,
                            scenario.soc_initial_pct / 100.0, scenario.capacity_Ah)
@@ -109,15 +115,22 @@ class Loop:
         raw.valid = 0x1FF
         cmd = Commands()
         simbus = None
-        if self.bus == "sim":
+        transport = None
+        if self.bus != "ideal":
             from .simbus import SimBus
 
-            simbus = SimBus(self.vcu, self.plant)
+            if self.bus != "sim":
+                from .canrig import CanTransport
+
+                transport = CanTransport(self.bus, out_dir, attach=self.attach, inject=self.inject)
+                self.transport = transport
+            simbus = SimBus(self.vcu, self.plant, transport=transport)
         n_steps = self.n_steps
         v_refs, a_refs = self.v_ref, self.a_ref
         every = max(1, int(round(1.0 / (self.sc.trace_hz * DT_S))))
         stats = _Stats(self)
         complete = False
+        failure: Exception | None = None
         wall0 = time.perf_counter()
         k = 0
         try:
@@ -149,14 +162,27 @@ class Loop:
             complete = True
         except KeyboardInterrupt:
             pass
+        except Exception as exc:  # a bus or controller failure: keep what was written
+            from .canrig import CanRigError
+
+            if not isinstance(exc, CanRigError):
+                raise
+            failure = exc
         finally:
             trace.close()
+            controller_report = transport.close() if transport is not None else ""
         wall = time.perf_counter() - wall0
         bus_stats = simbus.statistics() if simbus is not None else None
         summary = stats.summary(k * DT_S, wall, complete, bus_stats)
+        if transport is not None:
+            summary["controller_report"] = controller_report
+        if failure is not None:
+            summary["error"] = str(failure)
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if bus_stats is not None:
             (out_dir / "bus_stats.json").write_text(json.dumps(bus_stats, indent=2) + "\n")
+        if failure is not None:
+            raise failure
         return RunResult(summary, out_dir / "trace.csv", bus_stats)
 
 
@@ -230,20 +256,24 @@ class _Stats:
     def summary(self, sim_s: float, wall_s: float, complete: bool, bus: dict | None) -> dict:
         p = self.loop.plant
         km = self.distance_m / 1000.0
-        per100 = 100.0 / km if km > 0 else float("nan")
+        per100 = 100.0 / km if km > 0.01 else None  # no per-distance figures standing still
+
+        def per_100km(x: float) -> float | None:
+            return round(x * per100, 3) if per100 is not None else None
+
         on = max(self.engine_on_steps, 1)
         return {
             "scenario": self.loop.sc.name,
             "bus": self.loop.bus,
             "distance_km": round(km, 4),
             "fuel_L": round(p.fuel_L, 4),
-            "fuel_L_per_100km": round(p.fuel_L * per100, 3),
+            "fuel_L_per_100km": per_100km(p.fuel_L),
             "elec_kWh": round(p.battery.energy_kWh, 4),
-            "elec_kWh_per_100km": round(p.battery.energy_kWh * per100, 3),
+            "elec_kWh_per_100km": per_100km(p.battery.energy_kWh),
             # The energy a recharge must restore: SoC drop x capacity x nominal voltage
             # (eq. 14's integral also counts what the APU charged and CD spent again).
             "elec_kWh_from_soc": round(self._soc_energy_kWh(), 4),
-            "elec_kWh_from_soc_per_100km": round(self._soc_energy_kWh() * per100, 3),
+            "elec_kWh_from_soc_per_100km": per_100km(self._soc_energy_kWh()),
             "soc_initial_pct": round(self.soc0, 3),
             "soc_final_pct": round(p.battery.soc * 100.0, 3),
             "soc_min_pct": round(self.soc_min, 3),

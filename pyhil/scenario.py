@@ -5,6 +5,7 @@
     [cycle]
     name = "ccbc"            # a shipped cycle, or: path = "my_cycle.csv" (time_s,speed_kmh)
     repetitions = 3
+    duration_s = 100         # optional: only the first 100 s
     [vehicle]
     payload_kg = 2800        # on top of the 10,300 kg unladen bus (2800 = full load)
     grade_pct = 0.0
@@ -53,7 +54,8 @@ class Scenario:
 
 
 SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], bool]]] = {
-    "cycle": {"name": (str, False), "path": (str, False), "repetitions": (int, False)},
+    "cycle": {"name": (str, False), "path": (str, False), "repetitions": (int, False),
+              "duration_s": ((int, float), False)},
     "vehicle": {"payload_kg": ((int, float), False), "grade_pct": ((int, float), False)},
     "battery": {"soc_initial_pct": ((int, float), True), "capacity_Ah": ((int, float), False)},
     "run": {"bus": (str, False), "trace_hz": ((int, float), False)},
@@ -108,6 +110,10 @@ def load_scenario(path: Path | str) -> Scenario:
         cycle = load_cycle(cyc.get("name") or cyc["path"], base=path.parent).repeated(reps)
     except DataFileError as exc:
         raise ScenarioError(f"{path}: field 'cycle.{'name' if 'name' in cyc else 'path'}': {exc}") from None
+    if "duration_s" in cyc:
+        cut = _in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s)
+        keep = cycle.time_s <= cut
+        cycle = Cycle(f"{cycle.name} (first {cut:g} s)", cycle.time_s[keep], cycle.speed_kmh[keep])
     veh, bat, run = doc.get("vehicle", {}), doc["battery"], doc.get("run", {})
     bus = run.get("bus", "ideal")
     if bus not in BUS_MODES:

@@ -22,9 +22,14 @@ RIG_MESSAGES = ("DRV_Pedal", "CHS_Speed", "TMC_Status", "TMC_Limits", "ISG_Statu
 
 
 class SimBus:
-    def __init__(self, vcu: Vcu, plant: Plant, dbc=None) -> None:
+    """The rig's nodes. `transport` None: the in-process controller over the simulated
+    bus; otherwise an object with exchange(step, frames) -> replies and statistics()
+    (pyhil.canrig: python-can interfaces)."""
+
+    def __init__(self, vcu: Vcu | None, plant: Plant, dbc=None, transport=None) -> None:
         self.db = load_dbc(dbc) if dbc else load_dbc()
         self.vcu, self.plant = vcu, plant
+        self.transport = transport
         self.msgs = [self.db.get_message_by_name(n) for n in RIG_MESSAGES]
         self.cycle = {m.frame_id: m.cycle_time for m in self.db.messages}
         self.stats = BusStats(self.db.buses[0].baudrate or 500_000, self.cycle)
@@ -112,16 +117,21 @@ class SimBus:
                 head = body[:-2] + bytes(((body[-2] & 0x0F) | (c << 4),))
                 data = hit[2][c] = head + bytes((crc8_j1850(id_bytes + head),))
             block.append((fid, data))
-            rows.append((t, 0, fid, data))
-        self.vcu.rx_frames(block)
-        tx = self.vcu.task_10ms_batch()
+        if self.transport is None:
+            rows.extend((t, 0, fid, data) for fid, data in block)
+            self.vcu.rx_frames(block)
+            tx = self.vcu.task_10ms_batch()
+            rows.extend((t, 1, fid, data) for fid, data in tx)
+        else:
+            tx = self.transport.exchange(self._k - 1, block)
         # Sample and hold: what the plant acts on now is what arrived last slot.
         pend = self.pending
         cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm = pend.tm_trq_Nm, pend.isg_trq_Nm, pend.eng_trq_Nm
         cmd.eng_spd_req_rpm, cmd.brk_wheel_Nm = pend.eng_spd_req_rpm, pend.brk_wheel_Nm
         cmd.eng_on, cmd.clutch = pend.eng_on, pend.clutch
         for fid, data in tx:
-            rows.append((t, 1, fid, data))
+            if fid not in self._by_id:
+                continue
             d = self._decode(fid, data)
             if fid == 0x100:
                 pend.tm_trq_Nm = d["tm_trq_req_dNm"]
@@ -148,4 +158,6 @@ class SimBus:
         return d
 
     def statistics(self) -> dict:
+        if self.transport is not None:
+            return self.transport.statistics()
         return self.stats.result(self.names)

@@ -6,7 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PKGS=(build-essential cmake python3 python3-venv python3-pip gcc-arm-none-eabi
-          libnewlib-arm-none-eabi cppcheck valgrind binutils qemu-system-arm)
+          libnewlib-arm-none-eabi cppcheck valgrind binutils qemu-system-arm iproute2 kmod
+          qemu-system-x86 linux-image-amd64 busybox-static)  # the last three: a vcan VM (tools/hil.sh)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -35,7 +36,7 @@ stamp=.venv/.pyhil-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing the pyhil package and its dependencies into .venv"
   { .venv/bin/python -m pip install -q --upgrade pip &&
-    .venv/bin/python -m pip install -q -e '.[dev]'; } >.venv/pip.log 2>&1 ||
+    .venv/bin/python -m pip install -q -e '.[dev,hil]'; } >.venv/pip.log 2>&1 ||
     { cat .venv/pip.log >&2; echo "setup: pip install failed (log above)" >&2; exit 1; }
   touch "$stamp"
 fi

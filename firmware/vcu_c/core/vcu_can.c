@@ -110,13 +110,17 @@ void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
         const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
         const uint8_t counter_ok =
             (uint8_t)((slot->seen == 0u) || ((step >= 1u) && (step <= v->cal->e2e_max_counter_step)));
-        if ((buf[dlc - 1u] != vcu_e2e_checksum(id, buf, dlc)) || (counter_ok == 0u)) {
+        const uint8_t checksum_ok = (uint8_t)(buf[dlc - 1u] == vcu_e2e_checksum(id, buf, dlc));
+        if ((checksum_ok == 0u) || (counter_ok == 0u)) {
             v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
             if (slot->bad_run < UINT8_MAX) {
                 slot->bad_run++;
             }
-            /* Resynchronise on the counter so one lost burst does not block forever. */
-            slot->last_counter = counter;
+            /* An authentic frame out of sequence (a lost burst) re-synchronises the
+             * counter; a frame with a bad checksum is foreign and changes nothing. */
+            if (checksum_ok != 0u) {
+                slot->last_counter = counter;
+            }
             return;
         }
         slot->last_counter = counter;

@@ -1,0 +1,217 @@
+"""The rig on a real CAN interface through python-can (`--bus INTERFACE:CHANNEL[@BITRATE]`).
+
+`socketcan:vcan0` (or `socketcan:can0` with a USB adapter) starts the controller
+program `build/host/vcu --clock lockstep` on the same interface, unless `attach` is
+set (a controller already running, or on real hardware). Any other python-can
+interface works the same way (`slcan:/dev/ttyACM0@500000`, `pcan:PCAN_USBBUS1`, ...)
+with a controller attached to that bus. `virtual:NAME` is python-can's in-process
+virtual bus: the controller then runs in-process as a node on it (`VirtualController`),
+which tests this whole path without any CAN hardware or kernel support.
+
+Lockstep: for each 10 ms step the rig sends its due frames, then RIG_Sync (with the
+step number); the controller runs its task and answers; the rig waits for the
+controller's VCU_AuxCmd (its last frame of a step) before the plant moves on. A second
+socket monitors the interface: every frame on it goes into the bus statistics and
+the logs (BLF and candump format), stamped with the simulated time of its step.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import can
+
+from .binding import Vcu
+from .busstats import BusStats
+from .dbc import load_dbc
+
+VCU_PROGRAM = Path(__file__).resolve().parent.parent / "build" / "host" / "vcu"
+SYNC_ID = 0x050
+PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300
+VCU_IDS = {PTCMD_ID, AUXCMD_ID, STATUS_ID}
+REPLY_TIMEOUT_S = 0.1
+
+
+class CanRigError(RuntimeError):
+    """The bus or the controller failed; the message says what and what to do."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.t_monotonic = time.monotonic()  # when it was noticed
+
+
+def parse_bus(spec: str) -> tuple[str, str, int]:
+    """'interface:channel[@bitrate]' as python-can takes them; bitrate default 500k."""
+    if ":" not in spec:
+        raise ValueError(f"bus {spec!r}: expected ideal, sim or INTERFACE:CHANNEL[@BITRATE]")
+    interface, rest = spec.split(":", 1)
+    channel, _, rate = rest.partition("@")
+    if not interface or not channel:
+        raise ValueError(f"bus {spec!r}: expected INTERFACE:CHANNEL[@BITRATE], e.g. socketcan:vcan0")
+    try:
+        bitrate = int(rate) if rate else 500_000
+    except ValueError:
+        raise ValueError(f"bus {spec!r}: bitrate {rate!r} is not a number") from None
+    return interface, channel, bitrate
+
+
+def open_bus(interface: str, channel: str, bitrate: int, **kw) -> can.BusABC:
+    try:
+        if interface in ("socketcan", "virtual"):
+            return can.Bus(interface=interface, channel=channel, **kw)
+        return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kw)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        hint = ""
+        if interface == "socketcan":
+            hint = (f" (does {channel} exist and is it up? `ip link add {channel} type vcan; "
+                    f"ip link set up {channel}`, or run `make hil`, which makes one)")
+        raise CanRigError(f"cannot open {interface}:{channel}: {exc}{hint}") from None
+
+
+class VirtualController(threading.Thread):
+    """The controller core as a node on a python-can bus, in this process (tests)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__(daemon=True)
+        self.bus, self.vcu = bus, Vcu()
+        self.running = True
+
+    def run(self) -> None:
+        while self.running:
+            msg = self.bus.recv(timeout=0.05)
+            if msg is None or msg.is_extended_id or msg.is_error_frame:
+                continue
+            if msg.arbitration_id == SYNC_ID:
+                for fid, data in self.vcu.task_10ms_batch():
+                    self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            elif msg.arbitration_id not in VCU_IDS:
+                self.vcu.rx_frame(msg.arbitration_id, bytes(msg.data))
+
+
+class CanTransport:
+    def __init__(self, spec: str, out_dir: Path, attach: bool = False, inject=None) -> None:
+        self.interface, self.channel, self.bitrate = parse_bus(spec)
+        self.db = load_dbc()
+        self.names = {m.frame_id: m.name for m in self.db.messages}
+        self.stats = BusStats(self.bitrate, {m.frame_id: m.cycle_time for m in self.db.messages})
+        self.proc: subprocess.Popen | None = None
+        self.node: VirtualController | None = None
+        self.inject = inject  # optional callable(step) -> frames to add (fault tests)
+        self._node_bus = None
+        if self.interface == "virtual":
+            self._node_bus = open_bus("virtual", self.channel, self.bitrate, receive_own_messages=False)
+            self.node = VirtualController(self._node_bus)
+            self.node.start()
+        elif self.interface == "socketcan" and not attach:
+            self._start_controller()
+        self.bus = open_bus(self.interface, self.channel, self.bitrate)
+        self.monitor = open_bus(self.interface, self.channel, self.bitrate)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.log_paths = [out_dir / "frames.blf", out_dir / "frames.log"]
+        self.loggers = [can.BLFWriter(str(self.log_paths[0])), can.CanutilsLogWriter(str(self.log_paths[1]), channel=self.channel)]
+        self._sync_step = -1
+        self.replies_seen = 0
+
+    def _start_controller(self) -> None:
+        if not VCU_PROGRAM.is_file():
+            raise CanRigError(f"{VCU_PROGRAM}: controller program not built; run `make build`")
+        self.proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", self.channel, "--clock", "lockstep", "--quiet"],
+                                     stderr=subprocess.PIPE, text=True)
+        time.sleep(0.2)
+        if self.proc.poll() is not None:
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            raise CanRigError(f"the controller program exited at start (code {self.proc.returncode}): {err.strip()}")
+
+    def _controller_dead(self) -> str | None:
+        if self.proc is not None and self.proc.poll() is not None:
+            return f"the controller process exited (code {self.proc.returncode})"
+        return None
+
+    def exchange(self, step: int, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        send = self.bus.send
+        if self.inject is not None:
+            frames = frames + list(self.inject(step))
+        try:
+            for fid, data in frames:
+                send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            send(can.Message(arbitration_id=SYNC_ID, data=(step & 0xFFFF).to_bytes(2, "little"),
+                             is_extended_id=False))
+        except can.CanError as exc:
+            raise CanRigError(f"send on {self.interface}:{self.channel} failed: {exc}") from None
+        replies: list[tuple[int, bytes]] = []
+        deadline = time.monotonic() + REPLY_TIMEOUT_S
+        while True:
+            # Short waits, so that a dead controller process is noticed within ~10 ms.
+            msg = self.bus.recv(timeout=min(0.01, max(0.0, deadline - time.monotonic())))
+            if msg is None:
+                why = self._controller_dead()
+                if why is None and time.monotonic() < deadline:
+                    continue
+                why = why or "no reply from the controller within 100 ms"
+                raise CanRigError(f"step {step}: {why}; frame log and trace kept so far")
+            if msg.arbitration_id in VCU_IDS and not msg.is_extended_id:
+                replies.append((msg.arbitration_id, bytes(msg.data)))
+                if msg.arbitration_id == AUXCMD_ID:
+                    break
+        self.replies_seen += len(replies)
+        self._drain_monitor()
+        return replies
+
+    def _drain_monitor(self) -> None:
+        """Every frame seen on the interface, filed under its step (RIG_Sync k closes
+        the rig's frames of step k; the controller's replies to it follow)."""
+        while True:
+            msg = self.monitor.recv(timeout=0.0)
+            if msg is None:
+                return
+            fid = msg.arbitration_id
+            if msg.is_error_frame:
+                self.stats.error_frames += 1
+                continue
+            data = bytes(msg.data)
+            if fid == SYNC_ID:
+                seq = int.from_bytes(data[:2], "little")  # 16 bits on the wire: unwrap
+                self._sync_step = seq if self._sync_step < 0 else self._sync_step + ((seq - self._sync_step) & 0xFFFF)
+                step, order = self._sync_step, 0
+            elif fid in VCU_IDS:
+                step, order = self._sync_step, 1
+            else:
+                step, order = self._sync_step + 1, 0
+            t = step * 0.01
+            self.stats.add(t, order, fid, data)
+            stamped = can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False,
+                                  channel=self.channel)
+            for log in self.loggers:
+                log.on_message_received(stamped)
+
+    def statistics(self) -> dict:
+        out = self.stats.result(self.names)
+        out["log_files"] = [str(p) for p in self.log_paths]
+        return out
+
+    def close(self) -> str:
+        """Stop everything; returns the controller's last words (its stop report)."""
+        report = ""
+        if self.node is not None:
+            self.node.running = False
+            self.node.join(timeout=1.0)
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.terminate()
+            try:
+                _, report = self.proc.communicate(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        try:
+            self._drain_monitor()
+        except can.CanError:
+            pass
+        for log in self.loggers:
+            log.stop()
+        for b in (self.bus, self.monitor, self._node_bus):
+            if b is not None:
+                b.shutdown()
+        return (report or "").strip()

@@ -1,0 +1,208 @@
+"""The HIL regression on a SocketCAN interface (`make hil` runs it, natively or in a VM).
+
+    python -m pyhil.hil --iface vcan0 --out results/hil
+
+Checks, each written to hil_checks.json and hil_report.md:
+1. lockstep: the scenario closed-loop against the controller program (build/host/vcu)
+   on the interface, with unknown-ID, wrong-length and bad-checksum frames injected;
+   it must agree with the in-process `sim` run of the same scenario exactly;
+2. controller death: the controller is killed mid-run; the rig must stop with a clear
+   error within 100 ms and keep its trace and frame log;
+3. realtime: the controller on its own clock; its 10 ms period error (p50/p99/max) and
+   overruns as it reports them; when the rig stops sending, its commands must go to
+   the safe state (no torque) within the RX timeouts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+
+from .canrig import VCU_PROGRAM, CanRigError, open_bus
+from .compare import compare
+from .frames import FrameCodec
+from .runner import Loop
+from .scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_SCENARIO = ROOT / "scenarios" / "hil_regression.toml"
+VOLATILE = {"wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct", "controller_report", "error_frames"}
+
+
+def garbage(seed: int = 7):
+    """Frames a broken node might put on the bus, every 7th step."""
+    rng = random.Random(seed)
+
+    def frames(step: int) -> list[tuple[int, bytes]]:
+        if step % 7:
+            return []
+        return [(0x7F0 + rng.randrange(15), bytes(rng.randrange(256) for _ in range(8))),  # unknown ID
+                (0x110, bytes(2)),  # DRV_Pedal, wrong length
+                (0x200, bytes(rng.randrange(256) for _ in range(6)))]  # TMC_Status, garbage content
+
+    return frames
+
+
+def check_lockstep(sc, iface: str, out: Path) -> dict:
+    sim = Loop(sc, "sim").run(out / "sim").summary
+    t0 = time.perf_counter()
+    hil = Loop(sc, f"socketcan:{iface}", inject=garbage()).run(out / "lockstep").summary
+    wall = time.perf_counter() - t0
+    diffs = {k: (sim[k], hil.get(k)) for k in sim if k not in VOLATILE and sim[k] != hil.get(k)}
+    table3 = compare(out / "sim", out / "lockstep", samples=4000, seed=1)
+    report = hil.get("controller_report", "")
+    bad = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x) if k.startswith("rx_")}
+    return {
+        # Unknown identifiers never reach the core: the socket's filters drop them.
+        "pass": not diffs and table3["max_err_mps"] == 0.0 and hil["complete"]
+        and bad.get("rx_bad_length", 0) > 0 and bad.get("rx_bad_e2e", 0) > 0,
+        "differences_from_sim": diffs,
+        "table3_vs_sim": table3,
+        "sim_s": hil["sim_s"],
+        "lockstep_speed_x": round(hil["sim_s"] / wall, 2),
+        "controller_report": report,
+        "injected_frames_counted": bad,
+        "bus_load_peak_pct": hil["bus_load_peak_pct"],
+        "mode_switches": hil["mode_switches"],
+    }
+
+
+def check_controller_death(sc, iface: str, out: Path) -> dict:
+    loop = Loop(sc, f"socketcan:{iface}")
+    holder: dict = {}
+
+    def killer(step: int) -> list:
+        if step == 150:
+            holder["t_kill"] = time.monotonic()
+            loop.transport.proc.kill()
+        return []
+
+    loop.inject = killer
+    err, noticed_ms = "", float("nan")
+    try:
+        loop.run(out / "death")
+    except CanRigError as exc:
+        err = str(exc)
+        noticed_ms = (exc.t_monotonic - holder["t_kill"]) * 1000.0
+    kept = all((out / "death" / f).is_file() and (out / "death" / f).stat().st_size > 0
+               for f in ("trace.csv", "frames.log", "summary.json"))
+    return {"pass": bool(err) and noticed_ms <= 100.0 and kept, "error": err,
+            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept}
+
+
+def check_realtime(iface: str, seconds: float = 4.0) -> dict:
+    """Controller on its own clock; the rig feeds a healthy 20 km/h drive, then goes
+    silent; the controller must fall back to the safe state."""
+    proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", iface, "--clock", "realtime", "--quiet"],
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(0.2)
+    codec = FrameCodec()
+    rig = open_bus("socketcan", iface, 500_000)
+    seen: list[tuple[float, dict]] = []
+    try:
+        frames = {
+            "DRV_Pedal": {"acc_pedal_pml": 20.0}, "CHS_Speed": {"veh_spd_c01kmh": 20.0},
+            "TMC_Status": {"tm_spd_rpm": 609}, "TMC_Limits": {"tm_trq_mot_max_dNm": 1300, "tm_trq_gen_max_dNm": 1300},
+            "ISG_Status": {}, "ISG_Limits": {"isg_trq_mot_max_dNm": 600, "isg_trq_gen_max_dNm": 600},
+            "ECU_Status": {}, "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330},
+            "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
+        }
+        t_start = time.monotonic()
+        t_next = t_start
+        t_silent = t_start + seconds
+        while time.monotonic() < t_silent + 1.0:
+            now = time.monotonic()
+            if now < t_silent and now >= t_next:
+                for name, sig in frames.items():
+                    fid, data = codec.encode(name, sig)
+                    rig.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                t_next += 0.01
+            msg = rig.recv(timeout=0.002)
+            if msg is not None and msg.arbitration_id in (0x100, 0x101):
+                seen.append((msg.timestamp if msg.timestamp else time.monotonic(),
+                             {"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))}))
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, report = proc.communicate(timeout=5.0)
+        rig.shutdown()
+    report = report.strip()
+    stats = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
+    driving = [d for _, d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
+    after = [d for _, d in seen if d["t"] > seconds + 0.3]
+    torque_while_driving = any(d["tm_trq_req_dNm"] > 0 for d in driving)
+    safe_after = bool(after) and all(
+        d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d
+    ) and any(d.get("work_mode") == 0 for d in after if "work_mode" in d)
+    return {
+        "pass": torque_while_driving and safe_after and "stopped by SIGTERM" in report,
+        "drove_with_torque": torque_while_driving,
+        "safe_after_rig_silent": safe_after,
+        "period_err_p50_us": stats.get("period_err_p50_us"),
+        "period_err_p99_us": stats.get("period_err_p99_us"),
+        "period_err_max_us": stats.get("period_err_max_us"),
+        "overruns": stats.get("overruns"),
+        "steps": stats.get("steps"),
+        "controller_report": report,
+    }
+
+
+def write_report(out: Path, checks: dict) -> Path:
+    lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", ""]
+    for name in ("lockstep", "controller_death", "realtime"):
+        c = checks[name]
+        lines += [f"## {name}: {'PASS' if c['pass'] else 'FAIL'}", "", "```", json.dumps(c, indent=2), "```", ""]
+    lines += ["Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
+    path = out / "hil_report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iface", default="vcan0")
+    ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "hil")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        sc = load_scenario(args.scenario)
+        checks = {"iface": args.iface, "scenario": sc.name}
+        print(f"hil: lockstep regression on {args.iface} ({sc.cycle.duration_s:.0f} simulated s) ...", flush=True)
+        checks["lockstep"] = check_lockstep(sc, args.iface, args.out)
+        print("hil: controller death ...", flush=True)
+        checks["controller_death"] = check_controller_death(sc, args.iface, args.out)
+        print("hil: realtime clock ...", flush=True)
+        checks["realtime"] = check_realtime(args.iface)
+    except (CanRigError, OSError, ValueError, subprocess.SubprocessError) as exc:
+        print(f"hil: error: {exc}", file=sys.stderr)
+        return 2
+    (args.out / "hil_checks.json").write_text(json.dumps(checks, indent=2) + "\n")
+    try:
+        from .report import write_report as run_report
+
+        run_report(args.out / "lockstep")
+    except (OSError, ValueError) as exc:
+        print(f"hil: report: {exc}", file=sys.stderr)
+    report = write_report(args.out, checks)
+    ok = all(checks[k]["pass"] for k in ("lockstep", "controller_death", "realtime"))
+    ls, rt = checks["lockstep"], checks["realtime"]
+    print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
+          f"max velocity difference to sim {ls['table3_vs_sim']['max_err_mps']:.4f} m/s); "
+          f"controller death {'PASS' if checks['controller_death']['pass'] else 'FAIL'} "
+          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms); "
+          f"realtime {'PASS' if rt['pass'] else 'FAIL'} (period error p50 {rt['period_err_p50_us']} us, "
+          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']})")
+    print(f"hil: report {report}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""The rig on python-can: its virtual interface end to end, bad input, the vcu program.
+(The SocketCAN path against the real vcu program runs in `make hil`.)"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+
+from pyhil.canrig import VCU_PROGRAM, VirtualController, parse_bus
+from pyhil.cycles import Cycle
+from pyhil.hil import VOLATILE, garbage
+from pyhil.runner import Loop
+from pyhil.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def scenario(seconds: float = 25.0):
+    sc = load_scenario(ROOT / "scenarios" / "hil_regression.toml")
+    keep = sc.cycle.time_s <= seconds
+    return replace(sc, cycle=Cycle("head", sc.cycle.time_s[keep], sc.cycle.speed_kmh[keep]))
+
+
+def same(a: dict, b: dict) -> dict:
+    return {k: (a[k], b.get(k)) for k in a if k not in VOLATILE and a[k] != b.get(k)}
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory, lib):
+    d = tmp_path_factory.mktemp("sim")
+    return Loop(scenario(), "sim", lib=lib).run(d).summary
+
+
+def test_virtual_bus_agrees_with_sim_and_logs_frames(tmp_path, sim_run, lib):
+    res = Loop(scenario(), "virtual:t1", lib=lib).run(tmp_path)
+    assert same(sim_run, res.summary) == {}, "the python-can path gives the in-process sim's run"
+    assert res.summary["mode_switches"], "the regression crosses an energy-mode switch"
+    b = res.bus_stats
+    assert b["frames_per_s_avg"] == pytest.approx(1010, abs=1), "12 messages plus RIG_Sync"
+    db = cantools.database.load_file(str(ROOT / "dbc" / "phsb.dbc"))
+    for log in ("frames.log", "frames.blf"):
+        msgs = list(can.LogReader(str(tmp_path / log)))
+        assert len(msgs) == b["frames"]
+        decoded = db.decode_message(msgs[50].arbitration_id, bytes(msgs[50].data))
+        assert decoded, f"{log} decodes against the DBC"
+
+
+def test_injected_garbage_does_not_disturb_the_controller(tmp_path, sim_run, lib, monkeypatch):
+    nodes: list[VirtualController] = []
+    orig = VirtualController.__init__
+
+    def keep(self, bus):
+        orig(self, bus)
+        nodes.append(self)
+
+    monkeypatch.setattr(VirtualController, "__init__", keep)
+    res = Loop(scenario(), "virtual:t2", lib=lib, inject=garbage()).run(tmp_path)
+    assert same(sim_run, res.summary) == {}, "commands unchanged by unknown, short and corrupt frames"
+    stats = nodes[0].vcu.rx_stats()
+    assert stats["unknown_id"] > 0 and stats["bad_length"] > 0 and stats["bad_e2e"] > 0
+
+
+def test_lockstep_runs_are_deterministic(tmp_path, lib):
+    a = Loop(scenario(8.0), "virtual:t3", lib=lib).run(tmp_path / "a").summary
+    b = Loop(scenario(8.0), "virtual:t4", lib=lib).run(tmp_path / "b").summary
+    assert same(a, b) == {}
+
+
+@pytest.mark.parametrize("spec, ok", [("socketcan:vcan0", ("socketcan", "vcan0", 500000)),
+                                      ("slcan:/dev/ttyACM0@250000", ("slcan", "/dev/ttyACM0", 250000)),
+                                      ("vcan0", None), ("x:", None), ("pcan:PCAN_USBBUS1@fast", None)])
+def test_parse_bus(spec, ok):
+    if ok is None:
+        with pytest.raises(ValueError):
+            parse_bus(spec)
+    else:
+        assert parse_bus(spec) == ok
+
+
+def test_missing_interface_is_a_clear_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(ROOT / "scenarios" / "hil_regression.toml"),
+                        "--bus", "socketcan:nosuchcan0", "--out", str(tmp_path), "--quiet"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "nosuchcan0" in r.stderr
+
+
+def test_vcu_program_options():
+    assert subprocess.run([str(VCU_PROGRAM), "--help"], capture_output=True).returncode == 0
+    r = subprocess.run([str(VCU_PROGRAM), "--clock", "sometimes", "--iface", "vcan0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "usage" in r.stderr
+    r = subprocess.run([str(VCU_PROGRAM), "--iface", "nosuchcan0", "--clock", "lockstep"], capture_output=True, text=True)
+    assert r.returncode == 3 and "no CAN interface 'nosuchcan0'" in r.stderr
