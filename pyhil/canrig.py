@@ -17,6 +17,7 @@ the logs (BLF and candump format), stamped with the simulated time of its step.
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import threading
 import time
@@ -205,10 +206,8 @@ class CanTransport:
                 _, report = self.proc.communicate(timeout=5.0)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-        try:
+        with contextlib.suppress(can.CanError):
             self._drain_monitor()
-        except can.CanError:
-            pass
         for log in self.loggers:
             log.stop()
         for b in (self.bus, self.monitor, self._node_bus):
