@@ -183,10 +183,9 @@ class CanTransport:
                 step, order = self._sync_step + 1, 0
             t = step * 0.01
             self.stats.add(t, order, fid, data)
-            stamped = can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False,
-                                  channel=self.channel)
+            msg.timestamp, msg.channel = t, self.channel  # logged in simulated time
             for log in self.loggers:
-                log.on_message_received(stamped)
+                log.on_message_received(msg)
 
     def statistics(self) -> dict:
         out = self.stats.result(self.names)
