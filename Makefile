@@ -7,7 +7,9 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil lint test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint test test-long bench demo paper clean
+
+C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -44,8 +46,12 @@ mcu-test: build cross ## the core on an emulated Cortex-M4 (QEMU mps2-an386), bi
 	@command -v qemu-system-arm >/dev/null || { echo "mcu-test: qemu-system-arm missing: apt-get install qemu-system-arm" >&2; exit 1; }
 	$(PY) -m pyhil.golden
 
-lint: setup ## ruff on Python, cppcheck on the firmware core
+format: ## clang-format the firmware sources (.clang-format)
+	clang-format -i $(C_SOURCES)
+
+lint: setup ## ruff on Python; clang-format check and cppcheck on the firmware
 	$(VENV)/bin/ruff check pyhil tests
+	clang-format --dry-run --Werror $(C_SOURCES)
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
 

@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PKGS=(build-essential cmake python3 python3-venv python3-pip gcc-arm-none-eabi
-          libnewlib-arm-none-eabi cppcheck valgrind binutils qemu-system-arm iproute2 kmod
+          libnewlib-arm-none-eabi cppcheck clang-format valgrind binutils qemu-system-arm iproute2 kmod
           qemu-system-x86 linux-image-amd64 busybox-static)  # the last three: a vcan VM (tools/hil.sh)
 missing=()
 for p in "${APT_PKGS[@]}"; do

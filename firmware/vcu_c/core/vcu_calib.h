@@ -9,47 +9,47 @@
 
 typedef struct {
     /* Energy modes (paper 4, Fig. 6) */
-    uint16_t soc_cd_c01pct;         /* EV while SoC > this */
-    uint16_t soc_cs_c01pct;         /* CS below this */
-    uint16_t soc_cs_margin_c01pct;  /* o: CS -> CD only above soc_cs + o */
+    uint16_t soc_cd_c01pct;        /* EV while SoC > this */
+    uint16_t soc_cs_c01pct;        /* CS below this */
+    uint16_t soc_cs_margin_c01pct; /* o: CS -> CD only above soc_cs + o */
 
     /* Clutch / low-high speed (Table 2 and 4.2-4.3) */
-    uint16_t v_clutch_on_c01kmh;    /* close (high-speed modes) at or above */
-    uint16_t v_clutch_off_c01kmh;   /* open below (hysteresis) */
+    uint16_t v_clutch_on_c01kmh;        /* close (high-speed modes) at or above */
+    uint16_t v_clutch_off_c01kmh;       /* open below (hysteresis) */
     uint16_t v_clutch_regen_min_c01kmh; /* high-speed regen keeps it closed down to this */
-    int16_t eng_spd_min_rpm;        /* engine usable on the shaft from ... */
-    int16_t eng_spd_max_rpm;        /* ... to (clutch opens above) */
+    int16_t eng_spd_min_rpm;            /* engine usable on the shaft from ... */
+    int16_t eng_spd_max_rpm;            /* ... to (clutch opens above) */
 
     /* Driver demand (paper eq. 4) */
-    int16_t brk_trq_max_Nm;         /* shaft-equivalent brake torque at full pedal */
-    uint16_t pedal_deadband_pml;    /* pedal readings at or below count as released */
-    int16_t td_slew_dNm_per_step;   /* demand filter: largest change per 10 ms step */
+    int16_t brk_trq_max_Nm;       /* shaft-equivalent brake torque at full pedal */
+    uint16_t pedal_deadband_pml;  /* pedal readings at or below count as released */
+    int16_t td_slew_dNm_per_step; /* demand filter: largest change per 10 ms step */
 
     /* Regenerative braking (principle 4) */
-    uint16_t regen_v_min_c01kmh;    /* no regen below */
-    uint16_t regen_v_full_c01kmh;   /* full regen from (linear fade between) */
+    uint16_t regen_v_min_c01kmh;         /* no regen below */
+    uint16_t regen_v_full_c01kmh;        /* full regen from (linear fade between) */
     uint16_t regen_pedal_fade_start_pml; /* strong braking: regen fades from ... */
     uint16_t regen_pedal_fade_end_pml;   /* ... to zero here (braking stability) */
-    int16_t regen_trq_max_dNm;      /* cap on drive-motor regen torque */
+    int16_t regen_trq_max_dNm;           /* cap on drive-motor regen torque */
 
     /* APU (series mode, 4.3) */
-    uint16_t apu_pwr_min_hW;        /* APU lower limit (electric) */
-    uint16_t apu_pwr_max_hW;        /* APU maximum power (electric) */
-    uint16_t cs_charge_pwr_hW;      /* charge demand in the 29-30 % band, high speed */
+    uint16_t apu_pwr_min_hW;   /* APU lower limit (electric) */
+    uint16_t apu_pwr_max_hW;   /* APU maximum power (electric) */
+    uint16_t cs_charge_pwr_hW; /* charge demand in the 29-30 % band, high speed */
 
     /* Electric power estimate */
-    uint8_t eta_elec_pct;           /* machine + inverter efficiency used for BMS limits */
-    uint16_t aux_pwr_hW;            /* auxiliary load reserved from the discharge limit */
+    uint8_t eta_elec_pct; /* machine + inverter efficiency used for BMS limits */
+    uint16_t aux_pwr_hW;  /* auxiliary load reserved from the discharge limit */
 
     /* Input supervision (docs/faults.md) */
-    uint8_t rx_timeout_cycles;      /* frame missing for this many cycle times -> lost */
-    uint8_t e2e_max_counter_step;   /* alive counter may advance 1..this */
-    uint8_t e2e_fault_frames;       /* consecutive bad frames -> source lost */
-    uint16_t pedal_both_pml;        /* both pedals above this -> brake override */
-    uint16_t soc_jump_max_c01pct;   /* larger frame-to-frame SoC change is rejected */
+    uint8_t rx_timeout_cycles;       /* frame missing for this many cycle times -> lost */
+    uint8_t e2e_max_counter_step;    /* alive counter may advance 1..this */
+    uint8_t e2e_fault_frames;        /* consecutive bad frames -> source lost */
+    uint16_t pedal_both_pml;         /* both pedals above this -> brake override */
+    uint16_t soc_jump_max_c01pct;    /* larger frame-to-frame SoC change is rejected */
     uint8_t soc_jump_confirm_frames; /* a jump confirmed this many frames is accepted */
-    uint16_t spd_plaus_c01kmh;      /* |wheel speed - motor speed| above this ... */
-    uint8_t spd_plaus_steps;        /* ... for this many steps -> implausible */
+    uint16_t spd_plaus_c01kmh;       /* |wheel speed - motor speed| above this ... */
+    uint8_t spd_plaus_steps;         /* ... for this many steps -> implausible */
 } vcu_calib_t;
 
 extern const vcu_calib_t vcu_calib_default;

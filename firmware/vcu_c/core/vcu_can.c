@@ -7,18 +7,17 @@
 
 /* Which input source each received message feeds (0: not an input of the VCU). */
 static const uint16_t rx_source[PHSB_MSG_COUNT] = {
-    [PHSB_MSG_DRV_PEDAL] = VCU_SRC_PEDAL,
-    [PHSB_MSG_CHS_SPEED] = VCU_SRC_SPEED,
-    [PHSB_MSG_TMC_STATUS] = VCU_SRC_TM,
-    [PHSB_MSG_TMC_LIMITS] = VCU_SRC_TM_LIM,
-    [PHSB_MSG_ISG_STATUS] = VCU_SRC_ISG,
-    [PHSB_MSG_ISG_LIMITS] = VCU_SRC_ISG_LIM,
-    [PHSB_MSG_ECU_STATUS] = VCU_SRC_ENG,
-    [PHSB_MSG_BMS_STATUS] = VCU_SRC_BMS,
+    [PHSB_MSG_DRV_PEDAL] = VCU_SRC_PEDAL,    [PHSB_MSG_CHS_SPEED] = VCU_SRC_SPEED,
+    [PHSB_MSG_TMC_STATUS] = VCU_SRC_TM,      [PHSB_MSG_TMC_LIMITS] = VCU_SRC_TM_LIM,
+    [PHSB_MSG_ISG_STATUS] = VCU_SRC_ISG,     [PHSB_MSG_ISG_LIMITS] = VCU_SRC_ISG_LIM,
+    [PHSB_MSG_ECU_STATUS] = VCU_SRC_ENG,     [PHSB_MSG_BMS_STATUS] = VCU_SRC_BMS,
     [PHSB_MSG_BMS_LIMITS] = VCU_SRC_BMS_LIM,
 };
 
-static uint32_t sat_inc_u32(uint32_t x) { return (x < UINT32_MAX) ? (x + 1u) : x; }
+static uint32_t sat_inc_u32(uint32_t x)
+{
+    return (x < UINT32_MAX) ? (x + 1u) : x;
+}
 
 /* Decode into the input image. A component reporting a fault counts as lost. */
 static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
@@ -163,7 +162,10 @@ static void tx_push(vcu_t *v, uint32_t idx, const uint8_t buf[8])
     v->tx_len++;
 }
 
-static uint16_t sat_u16_u32(uint32_t x) { return (x > UINT16_MAX) ? UINT16_MAX : (uint16_t)x; }
+static uint16_t sat_u16_u32(uint32_t x)
+{
+    return (x > UINT16_MAX) ? UINT16_MAX : (uint16_t)x;
+}
 
 static void tx_build(vcu_t *v, const vcu_outputs_t *out)
 {
@@ -190,7 +192,8 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
         const phsb_vcu_status_t st = {
             .soc_used_c01pct = out->soc_used_c01pct,
             .fault_flags = out->fault_flags,
-            .rx_bad_frames = sat_u16_u32(v->rx_unknown_frames + v->rx_bad_length_frames + v->rx_bad_e2e_frames),
+            .rx_bad_frames =
+                sat_u16_u32(v->rx_unknown_frames + v->rx_bad_length_frames + v->rx_bad_e2e_frames),
             .td_dNm = vcu_sat_i16(out->td_dNm),
         };
         phsb_vcu_status_pack(buf, &st);

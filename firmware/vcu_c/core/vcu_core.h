@@ -66,43 +66,43 @@ enum {
 };
 
 typedef struct {
-    uint16_t valid;               /* VCU_SRC_* bits */
-    uint16_t acc_pedal_pml;       /* 0..1000 */
-    uint16_t brk_pedal_pml;       /* 0..1000 */
-    uint8_t charge_event;         /* 1: a plug-in charge took place */
+    uint16_t valid;         /* VCU_SRC_* bits */
+    uint16_t acc_pedal_pml; /* 0..1000 */
+    uint16_t brk_pedal_pml; /* 0..1000 */
+    uint8_t charge_event;   /* 1: a plug-in charge took place */
     uint16_t veh_spd_c01kmh;
     int16_t tm_spd_rpm;
     int16_t eng_spd_rpm;
-    uint16_t tm_trq_mot_max_dNm;  /* drive motor capability now (magnitudes) */
+    uint16_t tm_trq_mot_max_dNm; /* drive motor capability now (magnitudes) */
     uint16_t tm_trq_gen_max_dNm;
     uint16_t isg_trq_mot_max_dNm;
     uint16_t isg_trq_gen_max_dNm;
     uint16_t soc_c01pct;
-    uint16_t p_dis_max_hW;        /* BMS power limits (magnitudes) */
+    uint16_t p_dis_max_hW; /* BMS power limits (magnitudes) */
     uint16_t p_chg_max_hW;
 } vcu_inputs_t;
 
 typedef struct {
-    int16_t tm_trq_dNm;           /* signed at the shaft: motoring > 0 */
+    int16_t tm_trq_dNm; /* signed at the shaft: motoring > 0 */
     int16_t isg_trq_dNm;
-    int16_t eng_trq_dNm;          /* >= 0 */
-    uint16_t eng_spd_req_rpm;     /* APU speed set-point (series mode), else 0 */
-    uint16_t brk_fric_daNm;       /* friction brake, total wheel torque */
+    int16_t eng_trq_dNm;      /* >= 0 */
+    uint16_t eng_spd_req_rpm; /* APU speed set-point (series mode), else 0 */
+    uint16_t brk_fric_daNm;   /* friction brake, total wheel torque */
     uint8_t eng_on;
     uint8_t clutch_closed;
-    uint8_t energy_mode;          /* vcu_energy_mode_t */
-    uint8_t work_mode;            /* vcu_work_mode_t */
-    uint8_t series_sub;           /* vcu_series_sub_t */
+    uint8_t energy_mode; /* vcu_energy_mode_t */
+    uint8_t work_mode;   /* vcu_work_mode_t */
+    uint8_t series_sub;  /* vcu_series_sub_t */
     uint16_t fault_flags;
-    uint16_t soc_used_c01pct;     /* the SoC the rules used */
-    int32_t td_dNm;               /* driver demand at the drive shaft */
+    uint16_t soc_used_c01pct; /* the SoC the rules used */
+    int32_t td_dNm;           /* driver demand at the drive shaft */
 } vcu_outputs_t;
 
 /* Supervision state of one received message. */
 typedef struct {
-    uint16_t age_ms;              /* since the last good frame (saturating) */
+    uint16_t age_ms; /* since the last good frame (saturating) */
     uint8_t last_counter;
-    uint8_t bad_run;              /* consecutive bad frames */
+    uint8_t bad_run; /* consecutive bad frames */
     uint8_t seen;
 } vcu_rx_slot_t;
 
@@ -119,16 +119,16 @@ typedef struct {
     /* rule state */
     uint8_t energy_mode;
     uint8_t clutch_closed;
-    uint8_t brake_override;       /* both pedals: accelerator ignored until released */
+    uint8_t brake_override; /* both pedals: accelerator ignored until released */
     int32_t td_prev_dNm;
     uint16_t soc_accepted_c01pct;
     uint8_t soc_have;
     uint8_t soc_jump_run;
     uint16_t soc_jump_candidate_c01pct;
     uint8_t spd_implaus_run;
-    uint16_t brk_held_pml;        /* last valid brake pedal (pedal-loss reaction) */
+    uint16_t brk_held_pml; /* last valid brake pedal (pedal-loss reaction) */
     /* frame level */
-    vcu_inputs_t rx_in;           /* last decoded input values */
+    vcu_inputs_t rx_in; /* last decoded input values */
     vcu_rx_slot_t rx[PHSB_MSG_COUNT];
     uint32_t rx_unknown_frames;
     uint32_t rx_bad_length_frames;
@@ -157,9 +157,9 @@ void vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n);
 uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max);
 
 typedef struct {
-    uint32_t unknown_id;   /* frames of an identifier the VCU does not receive */
-    uint32_t bad_length;   /* frames of a known identifier with the wrong length */
-    uint32_t bad_e2e;      /* checksum or alive-counter failures */
+    uint32_t unknown_id; /* frames of an identifier the VCU does not receive */
+    uint32_t bad_length; /* frames of a known identifier with the wrong length */
+    uint32_t bad_e2e;    /* checksum or alive-counter failures */
 } vcu_rx_stats_t;
 
 void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats);

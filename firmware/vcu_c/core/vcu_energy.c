@@ -12,8 +12,7 @@ uint8_t vcu_energy_initial(uint16_t soc_c01pct, const vcu_calib_t *cal)
     return (soc_c01pct < cal->soc_cs_c01pct) ? (uint8_t)VCU_EM_CS : (uint8_t)VCU_EM_CD;
 }
 
-uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event,
-                        const vcu_calib_t *cal)
+uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event, const vcu_calib_t *cal)
 {
     if (charge_event != 0u) {
         return vcu_energy_initial(soc_c01pct, cal);
@@ -33,8 +32,8 @@ uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event,
     }
 }
 
-uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01kmh,
-                        int32_t shaft_rpm, uint8_t braking, const vcu_calib_t *cal)
+uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01kmh, int32_t shaft_rpm,
+                        uint8_t braking, const vcu_calib_t *cal)
 {
     if ((engine_allowed == 0u) || (vcu_abs_i32(shaft_rpm) > cal->eng_spd_max_rpm)) {
         return 0u;
@@ -47,8 +46,7 @@ uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01km
     return (uint8_t)(v_c01kmh >= cal->v_clutch_on_c01kmh);
 }
 
-int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm,
-                       const vcu_calib_t *cal)
+int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm, const vcu_calib_t *cal)
 {
     if (brk_pml > cal->pedal_deadband_pml) {
         return -(int32_t)(((int32_t)brk_pml * cal->brk_trq_max_Nm) / 100);

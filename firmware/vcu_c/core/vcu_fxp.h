@@ -9,8 +9,14 @@
 
 #include <stdint.h>
 
-static inline int32_t vcu_min_i32(int32_t a, int32_t b) { return (a < b) ? a : b; }
-static inline int32_t vcu_max_i32(int32_t a, int32_t b) { return (a > b) ? a : b; }
+static inline int32_t vcu_min_i32(int32_t a, int32_t b)
+{
+    return (a < b) ? a : b;
+}
+static inline int32_t vcu_max_i32(int32_t a, int32_t b)
+{
+    return (a > b) ? a : b;
+}
 
 static inline int32_t vcu_clamp_i32(int32_t x, int32_t lo, int32_t hi)
 {
@@ -37,8 +43,14 @@ static inline uint16_t vcu_sat_u16(int32_t x)
     return (uint16_t)vcu_clamp_i32(x, 0, UINT16_MAX);
 }
 
-static inline int32_t vcu_add_sat(int32_t a, int32_t b) { return vcu_sat_i64((int64_t)a + b); }
-static inline int32_t vcu_sub_sat(int32_t a, int32_t b) { return vcu_sat_i64((int64_t)a - b); }
+static inline int32_t vcu_add_sat(int32_t a, int32_t b)
+{
+    return vcu_sat_i64((int64_t)a + b);
+}
+static inline int32_t vcu_sub_sat(int32_t a, int32_t b)
+{
+    return vcu_sat_i64((int64_t)a - b);
+}
 
 /* x * num / den rounded toward zero, saturated; den must not be zero. */
 static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)

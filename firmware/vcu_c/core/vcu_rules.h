@@ -10,31 +10,29 @@
 uint8_t vcu_energy_initial(uint16_t soc_c01pct, const vcu_calib_t *cal);
 
 /* One step of Fig. 6: EV -> CD irreversible, CD <-> CS with the margin o. */
-uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event,
-                        const vcu_calib_t *cal);
+uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event, const vcu_calib_t *cal);
 
 /* Clutch by vehicle speed with hysteresis; kept closed in high-speed regen. */
-uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01kmh,
-                        int32_t shaft_rpm, uint8_t braking, const vcu_calib_t *cal);
+uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01kmh, int32_t shaft_rpm,
+                        uint8_t braking, const vcu_calib_t *cal);
 
 /* Driver demand at the drive shaft from the pedals (paper eq. 4), before slew. */
-int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm,
-                       const vcu_calib_t *cal);
+int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm, const vcu_calib_t *cal);
 
 typedef struct {
     uint8_t energy_mode;
     uint8_t clutch_closed;
-    uint8_t engine_allowed;     /* engine and ISG healthy */
+    uint8_t engine_allowed; /* engine and ISG healthy */
     uint16_t soc_c01pct;
     int32_t td_dNm;
-    int32_t shaft_rpm;          /* drive motor speed (= engine speed when clutched) */
+    int32_t shaft_rpm; /* drive motor speed (= engine speed when clutched) */
     uint16_t v_c01kmh;
     uint16_t brk_pml;
-    int32_t tm_mot_max_dNm;     /* reported capability (magnitudes) */
+    int32_t tm_mot_max_dNm; /* reported capability (magnitudes) */
     int32_t tm_gen_max_dNm;
     int32_t isg_mot_max_dNm;
     int32_t isg_gen_max_dNm;
-    int32_t p_dis_max_W;        /* battery power available to the machines */
+    int32_t p_dis_max_W; /* battery power available to the machines */
     int32_t p_chg_max_W;
 } vcu_split_in_t;
 

@@ -57,7 +57,8 @@ static int32_t isg_gen_cap_dNm(const vcu_split_in_t *in, int32_t spd_rpm)
 /* Drive motor alone: the demand within its curve and the discharge limit. */
 static void drive_electric(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
-    const int32_t cap = trq_for_draw_dNm(in->p_dis_max_W, in->shaft_rpm, tm_cap_dNm(in, in->tm_mot_max_dNm), cal);
+    const int32_t cap =
+        trq_for_draw_dNm(in->p_dis_max_W, in->shaft_rpm, tm_cap_dNm(in, in->tm_mot_max_dNm), cal);
     out->tm_dNm = vcu_min_i32(in->td_dNm, cap);
     out->work_mode = (uint8_t)VCU_WM_PURE_ELECTRIC;
 }
@@ -191,9 +192,8 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
 void vcu_split(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
     *out = (vcu_split_t){0};
-    const uint8_t engine_on_shaft =
-        (uint8_t)((in->clutch_closed != 0u) && (in->engine_allowed != 0u) &&
-                  (vcu_abs_i32(in->shaft_rpm) >= cal->eng_spd_min_rpm));
+    const uint8_t engine_on_shaft = (uint8_t)((in->clutch_closed != 0u) && (in->engine_allowed != 0u) &&
+                                              (vcu_abs_i32(in->shaft_rpm) >= cal->eng_spd_min_rpm));
     if (in->td_dNm < 0) {
         brake(in, cal, out);
     } else if (in->energy_mode == (uint8_t)VCU_EM_EV) {

@@ -6,8 +6,8 @@
 #include "gen/vcu_maps_gen.h"
 #include "vcu_rules.h"
 
-#define SOC_MAX_C01PCT 10000u
-#define PEDAL_MAX_PML 1000u
+#define SOC_MAX_C01PCT   10000u
+#define PEDAL_MAX_PML    1000u
 #define SPEED_MAX_C01KMH ((uint16_t)PHSB_CHS_SPEED_VEH_SPD_C01KMH_MAX)
 
 void vcu_init(vcu_t *v, const vcu_calib_t *cal)
@@ -44,8 +44,9 @@ static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults
         v->soc_accepted_c01pct = in->soc_c01pct;
         v->soc_jump_run = 0u;
     } else {
-        const uint8_t consistent = (uint8_t)((v->soc_jump_run > 0u) &&
-            (abs_diff_u16(in->soc_c01pct, v->soc_jump_candidate_c01pct) <= cal->soc_jump_max_c01pct));
+        const uint8_t consistent =
+            (uint8_t)((v->soc_jump_run > 0u) && (abs_diff_u16(in->soc_c01pct, v->soc_jump_candidate_c01pct) <=
+                                                 cal->soc_jump_max_c01pct));
         v->soc_jump_run = (consistent != 0u) ? (uint8_t)(v->soc_jump_run + 1u) : 1u;
         v->soc_jump_candidate_c01pct = in->soc_c01pct;
         if (v->soc_jump_run >= cal->soc_jump_confirm_frames) {
@@ -143,10 +144,12 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
      * safe stop (no torque, engine off, clutch open, friction brake by pedal). */
     const uint8_t safe = (uint8_t)(((in->valid & (VCU_SRC_TM | VCU_SRC_BMS)) != (VCU_SRC_TM | VCU_SRC_BMS)) ||
                                    (v->soc_have == 0u));
-    const uint8_t engine_allowed = (uint8_t)(((in->valid & (VCU_SRC_ENG | VCU_SRC_ISG)) == (VCU_SRC_ENG | VCU_SRC_ISG)) &&
-                                             (spd_implausible == 0u) && (safe == 0u));
+    const uint8_t engine_allowed =
+        (uint8_t)(((in->valid & (VCU_SRC_ENG | VCU_SRC_ISG)) == (VCU_SRC_ENG | VCU_SRC_ISG)) &&
+                  (spd_implausible == 0u) && (safe == 0u));
 
-    const int32_t td = slew(v->td_prev_dNm, vcu_demand_dNm(acc, brk, shaft_rpm, cal), cal->td_slew_dNm_per_step);
+    const int32_t td =
+        slew(v->td_prev_dNm, vcu_demand_dNm(acc, brk, shaft_rpm, cal), cal->td_slew_dNm_per_step);
     v->td_prev_dNm = td;
 
     vcu_split_t split = {0};
@@ -157,9 +160,9 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
         split.work_mode = (uint8_t)VCU_WM_SAFE;
     } else {
         v->energy_mode = vcu_energy_next(v->energy_mode, soc, in->charge_event, cal);
-        v->clutch_closed = vcu_clutch_next(v->clutch_closed,
-                                           (uint8_t)((engine_allowed != 0u) && (v->energy_mode != (uint8_t)VCU_EM_EV)),
-                                           v_kmh, shaft_rpm, (uint8_t)(td < 0), cal);
+        v->clutch_closed = vcu_clutch_next(
+            v->clutch_closed, (uint8_t)((engine_allowed != 0u) && (v->energy_mode != (uint8_t)VCU_EM_EV)),
+            v_kmh, shaft_rpm, (uint8_t)(td < 0), cal);
         const vcu_split_in_t s = {
             .energy_mode = v->energy_mode,
             .clutch_closed = v->clutch_closed,
@@ -200,8 +203,23 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
     v->last_out = *out;
 }
 
-uint32_t vcu_sizeof_ctx(void) { return (uint32_t)sizeof(vcu_t); }
-uint32_t vcu_sizeof_inputs(void) { return (uint32_t)sizeof(vcu_inputs_t); }
-uint32_t vcu_sizeof_outputs(void) { return (uint32_t)sizeof(vcu_outputs_t); }
-uint32_t vcu_sizeof_calib(void) { return (uint32_t)sizeof(vcu_calib_t); }
-const vcu_calib_t *vcu_calib_defaults(void) { return &vcu_calib_default; }
+uint32_t vcu_sizeof_ctx(void)
+{
+    return (uint32_t)sizeof(vcu_t);
+}
+uint32_t vcu_sizeof_inputs(void)
+{
+    return (uint32_t)sizeof(vcu_inputs_t);
+}
+uint32_t vcu_sizeof_outputs(void)
+{
+    return (uint32_t)sizeof(vcu_outputs_t);
+}
+uint32_t vcu_sizeof_calib(void)
+{
+    return (uint32_t)sizeof(vcu_calib_t);
+}
+const vcu_calib_t *vcu_calib_defaults(void)
+{
+    return &vcu_calib_default;
+}

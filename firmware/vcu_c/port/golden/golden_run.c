@@ -12,12 +12,15 @@
 #include "golden_io.h"
 #include "vcu_core.h"
 
-#define IN_FIELDS 14u
-#define VCU_GOLDEN_IN_BYTES (IN_FIELDS * 2u)
+#define IN_FIELDS            14u
+#define VCU_GOLDEN_IN_BYTES  (IN_FIELDS * 2u)
 #define VCU_GOLDEN_OUT_BYTES 32u
-#define BLOCK 64u
+#define BLOCK                64u
 
-static uint16_t get_u16(const uint8_t *p) { return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8)); }
+static uint16_t get_u16(const uint8_t *p)
+{
+    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
+}
 
 static uint8_t *put_u16(uint8_t *p, uint16_t v)
 {

@@ -14,7 +14,10 @@ int32_t golden_open(const char *in_path, const char *out_path)
     return ((in_fp != NULL) && (out_fp != NULL)) ? 0 : 1;
 }
 
-uint32_t golden_read(uint8_t *buf, uint32_t n) { return (uint32_t)fread(buf, 1u, n, in_fp); }
+uint32_t golden_read(uint8_t *buf, uint32_t n)
+{
+    return (uint32_t)fread(buf, 1u, n, in_fp);
+}
 
 int32_t golden_write(const uint8_t *buf, uint32_t n)
 {
@@ -31,9 +34,15 @@ void golden_close(void)
     }
 }
 
-uint32_t golden_cycles(void) { return 0u; }
+uint32_t golden_cycles(void)
+{
+    return 0u;
+}
 
-void golden_log(const char *msg) { (void)fputs(msg, stderr); }
+void golden_log(const char *msg)
+{
+    (void)fputs(msg, stderr);
+}
 
 int main(int argc, char **argv)
 {

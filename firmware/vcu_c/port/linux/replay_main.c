@@ -17,10 +17,9 @@
 
 #define N_FIELDS 14
 
-static const char *const header =
-    "valid,acc_pedal_pml,brk_pedal_pml,charge_event,veh_spd_c01kmh,tm_spd_rpm,"
-    "eng_spd_rpm,tm_trq_mot_max_dNm,tm_trq_gen_max_dNm,isg_trq_mot_max_dNm,"
-    "isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW";
+static const char *const header = "valid,acc_pedal_pml,brk_pedal_pml,charge_event,veh_spd_c01kmh,tm_spd_rpm,"
+                                  "eng_spd_rpm,tm_trq_mot_max_dNm,tm_trq_gen_max_dNm,isg_trq_mot_max_dNm,"
+                                  "isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW";
 
 static int parse_row(char *line, long vals[N_FIELDS])
 {
@@ -46,13 +45,16 @@ static int parse_row(char *line, long vals[N_FIELDS])
     return (*p == '\0') ? 0 : -1;
 }
 
-static int in_range(long x, long lo, long hi) { return (x >= lo) && (x <= hi); }
+static int in_range(long x, long lo, long hi)
+{
+    return (x >= lo) && (x <= hi);
+}
 
 static int to_inputs(const long f[N_FIELDS], vcu_inputs_t *in)
 {
     static const long lo[N_FIELDS] = {0, 0, 0, 0, 0, INT16_MIN, INT16_MIN, 0, 0, 0, 0, 0, 0, 0};
-    static const long hi[N_FIELDS] = {0xFFFF, 0xFFFF, 0xFFFF, 1, 0xFFFF, INT16_MAX, INT16_MAX,
-                                      0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF};
+    static const long hi[N_FIELDS] = {0xFFFF, 0xFFFF, 0xFFFF, 1,      0xFFFF, INT16_MAX, INT16_MAX,
+                                      0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF,    0xFFFF};
     for (int i = 0; i < N_FIELDS; i++) {
         if (!in_range(f[i], lo[i], hi[i])) {
             return -1;
@@ -111,8 +113,8 @@ int main(int argc, char **argv)
         vcu_outputs_t o;
         vcu_step(&vcu, &in, &o);
         printf("%lu,%d,%d,%d,%u,%u,%u,%u,%u,%u,%u,%u,%u,%ld\n", step, o.tm_trq_dNm, o.isg_trq_dNm,
-               o.eng_trq_dNm, o.eng_spd_req_rpm, o.brk_fric_daNm, o.eng_on, o.clutch_closed,
-               o.energy_mode, o.work_mode, o.series_sub, o.fault_flags, o.soc_used_c01pct, (long)o.td_dNm);
+               o.eng_trq_dNm, o.eng_spd_req_rpm, o.brk_fric_daNm, o.eng_on, o.clutch_closed, o.energy_mode,
+               o.work_mode, o.series_sub, o.fault_flags, o.soc_used_c01pct, (long)o.td_dNm);
         step++;
     }
     return 0;

@@ -20,7 +20,9 @@
 #include <linux/can/raw.h>
 #include <net/if.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
+#include <sys/mman.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -31,17 +33,20 @@
 #include "vcu_core.h"
 #include "vcu_e2e.h"
 
-#define EXIT_USAGE 2
-#define EXIT_IFACE 3
+#define EXIT_USAGE  2
+#define EXIT_IFACE  3
 #define EXIT_SOCKET 4
-#define PERIOD_NS 10000000L
-#define LATE_BINS 10001 /* 1 us bins up to 10 ms; the last bin collects the rest */
+#define PERIOD_NS   10000000L
+#define LATE_BINS   10001 /* 1 us bins up to 10 ms; the last bin collects the rest */
 
 static volatile sig_atomic_t stop_signal;
 static unsigned long late_hist[LATE_BINS];
 static vcu_t vcu;
 
-static void on_signal(int sig) { stop_signal = sig; }
+static void on_signal(int sig)
+{
+    stop_signal = sig;
+}
 
 static void usage(FILE *fp)
 {
@@ -56,7 +61,8 @@ static int open_can(const char *iface, int lockstep)
 {
     const unsigned int ifindex = if_nametoindex(iface);
     if (ifindex == 0u) {
-        fprintf(stderr, "vcu: no CAN interface '%s' (create it: ip link add %s type vcan; ip link set up %s)\n",
+        fprintf(stderr,
+                "vcu: no CAN interface '%s' (create it: ip link add %s type vcan; ip link set up %s)\n",
                 iface, iface, iface);
         exit(EXIT_IFACE);
     }
@@ -207,8 +213,19 @@ int main(int argc, char **argv)
 
     const int fd = open_can(iface, lockstep);
     vcu_init(&vcu, NULL);
+    int rt_prio = 0;
+    if (lockstep == 0) {
+        /* Real-time scheduling and locked memory where allowed (root or CAP_SYS_NICE);
+         * without them the loop still runs, with the kernel's ordinary latency. */
+        const struct sched_param sp = {.sched_priority = 80};
+        if (sched_setscheduler(0, SCHED_FIFO, &sp) == 0) {
+            rt_prio = sp.sched_priority;
+        }
+        (void)mlockall(MCL_CURRENT | MCL_FUTURE);
+    }
     if (quiet == 0) {
-        fprintf(stderr, "vcu: running on %s, %s clock\n", iface, clock_name);
+        fprintf(stderr, "vcu: running on %s, %s clock%s\n", iface, clock_name,
+                (rt_prio > 0) ? ", SCHED_FIFO 80" : ((lockstep == 0) ? ", ordinary scheduling" : ""));
     }
     unsigned long steps = 0u;
     unsigned long overruns = 0u;
@@ -257,9 +274,11 @@ int main(int argc, char **argv)
     vcu_rx_stats(&vcu, &st);
     fprintf(stderr, "vcu: stopped by %s after %lu steps; zero-torque command sent\n",
             (stop_signal == SIGINT) ? "SIGINT" : "SIGTERM", steps);
-    fprintf(stderr, "vcu: stats steps=%lu overruns=%lu tx_errors=%lu rx_unknown=%lu rx_bad_length=%lu "
-                    "rx_bad_e2e=%lu", steps, overruns, tx_errors, (unsigned long)st.unknown_id,
-            (unsigned long)st.bad_length, (unsigned long)st.bad_e2e);
+    fprintf(stderr,
+            "vcu: stats steps=%lu overruns=%lu tx_errors=%lu rx_unknown=%lu rx_bad_length=%lu "
+            "rx_bad_e2e=%lu sched_fifo=%d",
+            steps, overruns, tx_errors, (unsigned long)st.unknown_id, (unsigned long)st.bad_length,
+            (unsigned long)st.bad_e2e, rt_prio);
     if (late_n > 0u) {
         fprintf(stderr, " period_err_p50_us=%ld period_err_p99_us=%ld period_err_max_us=%ld",
                 percentile_us(late_n, 0.50), percentile_us(late_n, 0.99), late_max_ns / 1000);

@@ -20,9 +20,15 @@ int32_t golden_open(const char *in_path, const char *out_path)
     return ((in_fd >= 0) && (out_fd >= 0)) ? 0 : 1;
 }
 
-uint32_t golden_read(uint8_t *buf, uint32_t n) { return n - sh_read(in_fd, buf, n); }
+uint32_t golden_read(uint8_t *buf, uint32_t n)
+{
+    return n - sh_read(in_fd, buf, n);
+}
 
-int32_t golden_write(const uint8_t *buf, uint32_t n) { return (sh_write(out_fd, buf, n) == 0u) ? 0 : 1; }
+int32_t golden_write(const uint8_t *buf, uint32_t n)
+{
+    return (sh_write(out_fd, buf, n) == 0u) ? 0 : 1;
+}
 
 void golden_close(void)
 {
@@ -31,9 +37,15 @@ void golden_close(void)
 }
 
 /* SysTick counts down; golden_run takes (before - after). 24 bits wide. */
-uint32_t golden_cycles(void) { return SYST_CVR & 0x00FFFFFFu; }
+uint32_t golden_cycles(void)
+{
+    return SYST_CVR & 0x00FFFFFFu;
+}
 
-void golden_log(const char *msg) { sh_write0(msg); }
+void golden_log(const char *msg)
+{
+    sh_write0(msg);
+}
 
 /* Ticks taken by a loop of exactly 2 x CALIB_LOOPS instructions (subs + bne), so the
  * rig can turn ticks into instructions without assuming the clock ratio. */

@@ -1,14 +1,14 @@
 /* Semihosting calls: r0 = operation, r1 = pointer to the argument block, BKPT 0xAB. */
 #include "semihost.h"
 
-#define SYS_OPEN 0x01u
-#define SYS_CLOSE 0x02u
-#define SYS_WRITE0 0x04u
-#define SYS_WRITE 0x05u
-#define SYS_READ 0x06u
-#define SYS_EXIT 0x18u
+#define SYS_OPEN                     0x01u
+#define SYS_CLOSE                    0x02u
+#define SYS_WRITE0                   0x04u
+#define SYS_WRITE                    0x05u
+#define SYS_READ                     0x06u
+#define SYS_EXIT                     0x18u
 #define ADP_STOPPED_APPLICATION_EXIT 0x20026u
-#define ADP_STOPPED_RUN_TIME_ERROR 0x20023u
+#define ADP_STOPPED_RUN_TIME_ERROR   0x20023u
 
 static uint32_t sh_call(uint32_t op, const void *arg)
 {
@@ -51,7 +51,10 @@ uint32_t sh_write(int32_t fd, const uint8_t *buf, uint32_t n)
     return sh_call(SYS_WRITE, arg);
 }
 
-void sh_write0(const char *s) { (void)sh_call(SYS_WRITE0, s); }
+void sh_write0(const char *s)
+{
+    (void)sh_call(SYS_WRITE0, s);
+}
 
 void sh_exit(int32_t code)
 {

@@ -30,9 +30,20 @@ void Default_Handler(void)
 }
 
 __attribute__((section(".isr_vector"), used)) static const uintptr_t vectors[16] = {
-    (uintptr_t)_estack,          (uintptr_t)Reset_Handler,   (uintptr_t)Default_Handler,
-    (uintptr_t)Default_Handler,   (uintptr_t)Default_Handler, (uintptr_t)Default_Handler,
-    (uintptr_t)Default_Handler,   0u, 0u, 0u, 0u,             (uintptr_t)Default_Handler,
-    (uintptr_t)Default_Handler,   0u,                         (uintptr_t)Default_Handler,
+    (uintptr_t)_estack,
+    (uintptr_t)Reset_Handler,
+    (uintptr_t)Default_Handler,
+    (uintptr_t)Default_Handler,
+    (uintptr_t)Default_Handler,
+    (uintptr_t)Default_Handler,
+    (uintptr_t)Default_Handler,
+    0u,
+    0u,
+    0u,
+    0u,
+    (uintptr_t)Default_Handler,
+    (uintptr_t)Default_Handler,
+    0u,
+    (uintptr_t)Default_Handler,
     (uintptr_t)Default_Handler,
 };
