@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -55,8 +55,20 @@ lint: setup ## ruff on Python; clang-format check and cppcheck on the firmware
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
 
-test: build cross mcu-test check-gen lint ## everything: builds, MCU vectors, generated files, lint, pytest, HIL on vcan
-	$(PY) -m pytest -q --hypothesis-profile=$(HYPOTHESIS_PROFILE)
+COVERAGE_MIN ?= 95
+COVERAGE_BRANCH_MIN ?= 85
+
+coverage: build ## pytest against a gcov-instrumented libvcu.so; gate: 95 % of core lines, 85 % of branches
+	@cmake -S firmware -B $(BUILD)/coverage -DVCU_COVERAGE=ON -DCMAKE_BUILD_TYPE=Debug \
+	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build $(BUILD)/coverage -j2 --target vcu >/dev/null
+	@find $(BUILD)/coverage -name '*.gcda' -delete
+	PYHIL_LIBVCU=$(abspath $(BUILD)/coverage/libvcu.so) $(PY) -m pytest -q --hypothesis-profile=$(HYPOTHESIS_PROFILE)
+	$(VENV)/bin/gcovr --root firmware --filter 'firmware/vcu_c/core/' --exclude '.*/gen/.*' \
+	  --object-directory $(BUILD)/coverage --fail-under-line $(COVERAGE_MIN) --fail-under-branch $(COVERAGE_BRANCH_MIN) \
+	  --print-summary --output $(BUILD)/coverage/coverage.txt $(BUILD)/coverage
+
+test: build cross mcu-test check-gen lint coverage ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate), HIL on vcan
 	@tools/hil.sh
 
 test-long: ## the tests with many more hypothesis examples

@@ -48,11 +48,17 @@ add_custom_command(TARGET vcu_core POST_BUILD
   COMMENT "Checking the core for floating point, heap use and recursion"
   VERBATIM)
 
+option(VCU_COVERAGE "instrument libvcu.so for gcov (make coverage)" OFF)
+
 if(NOT CMAKE_CROSSCOMPILING)
   # Shared library for the Python binding (pyhil.binding) and the tests.
   add_library(vcu SHARED ${VCU_CORE_SOURCES})
   target_include_directories(vcu PUBLIC ${CORE_DIR})
   target_compile_options(vcu PRIVATE ${VCU_WARNINGS})
+  if(VCU_COVERAGE)
+    target_compile_options(vcu PRIVATE --coverage -O0)
+    target_link_options(vcu PRIVATE --coverage)
+  endif()
 
   # Host program: replays recorded signal vectors through the core.
   add_executable(vcu_replay vcu_c/port/linux/replay_main.c)
