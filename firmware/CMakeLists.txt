@@ -66,7 +66,8 @@ if(NOT CMAKE_CROSSCOMPILING)
   target_compile_options(vcu_replay PRIVATE ${VCU_WARNINGS})
 
   # The controller on SocketCAN (docs/hil.md). GNU extensions for the socket API.
-  add_executable(vcu_program vcu_c/port/linux/vcu_main.c)
+  add_executable(vcu_program vcu_c/port/linux/vcu_main.c vcu_c/port/linux/hal_linux.c)
+  target_include_directories(vcu_program PRIVATE vcu_c/port vcu_c/port/linux)
   target_link_libraries(vcu_program PRIVATE vcu_core)
   target_compile_options(vcu_program PRIVATE -Wall -Wextra -Werror -Wconversion -Wsign-conversion)
   set_target_properties(vcu_program PROPERTIES OUTPUT_NAME vcu C_EXTENSIONS ON)
