@@ -7,11 +7,12 @@ import sys
 from pathlib import Path
 
 from .binding import BindingError
+from .canrig import CanRigError
 from .dbc import DbcError
 from .maps import DataFileError
 from .scenario import BUS_MODES, ScenarioError
 
-USER_ERRORS = (BindingError, DbcError, DataFileError, ScenarioError, ValueError, OSError, RuntimeError)
+USER_ERRORS = (BindingError, CanRigError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -106,7 +106,7 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     time.sleep(0.2)
     codec = FrameCodec()
     rig = open_bus("socketcan", iface, 500_000)
-    seen: list[tuple[float, dict]] = []
+    seen: list[dict] = []  # decoded controller commands, with "t" since the start
     try:
         frames = {
             "DRV_Pedal": {"acc_pedal_pml": 20.0}, "CHS_Speed": {"veh_spd_c01kmh": 20.0},
@@ -127,16 +127,15 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
                 t_next += 0.01
             msg = rig.recv(timeout=0.002)
             if msg is not None and msg.arbitration_id in (0x100, 0x101):
-                seen.append((msg.timestamp if msg.timestamp else time.monotonic(),
-                             {"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))}))
+                seen.append({"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))})
     finally:
         proc.send_signal(signal.SIGTERM)
         _, report = proc.communicate(timeout=5.0)
         rig.shutdown()
     report = report.strip()
     stats = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
-    driving = [d for _, d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
-    after = [d for _, d in seen if d["t"] > seconds + 0.3]
+    driving = [d for d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
+    after = [d for d in seen if d["t"] > seconds + 0.3]
     torque_while_driving = any(d["tm_trq_req_dNm"] > 0 for d in driving)
     safe_after = bool(after) and all(
         d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .binding import EnergyMode, RawInputs, Vcu, load_library
+from .canrig import CanRigError
 from .maps import load_engine, optimal_area
 from .params import Params
 from .plant.driver import PiDriver
@@ -162,11 +163,7 @@ class Loop:
             complete = True
         except KeyboardInterrupt:
             pass
-        except Exception as exc:  # a bus or controller failure: keep what was written
-            from .canrig import CanRigError
-
-            if not isinstance(exc, CanRigError):
-                raise
+        except CanRigError as exc:  # a bus or controller failure: keep what was written
             failure = exc
         finally:
             trace.close()
