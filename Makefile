@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -88,6 +88,11 @@ paper: build ## the paper's runs (section 6) with reports in results/, and Table
 
 bench: build cross ## instructions per step (callgrind), rig speed per CCBC (ideal, sim), ARM sizes
 	$(PY) -m pyhil.bench
+
+MUTATION_MAX ?=
+
+mutation: setup ## mutation testing of strategy and safety code (tools/mutation.toml): score, survivors; MUTATION_MAX=N samples
+	$(PY) -m pyhil.mutation $(if $(MUTATION_MAX),--max $(MUTATION_MAX)) --out results/mutation
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf $(BUILD)

@@ -270,6 +270,7 @@ class Job:
     test_argv: tuple[str, ...]
     timeout_s: float
     workdir: str
+    root: str  # the killing test is reported relative to it
     keep: bool = False
 
 
@@ -289,6 +290,7 @@ def run_mutant(job: Job) -> Result:
     try:
         lib, log = job.recipe.build(Path(job.source), job.mutated_text, workdir)
         if lib is None:
+            log = log.replace(str(workdir) + os.sep, "")
             err = next((ln for ln in log.splitlines() if "error" in ln), log.strip()[:200])
             return Result(job.mutant_id, "invalid", detail=err.strip()[:300], seconds=time.monotonic() - t0)
         run = run_tests(job.test_argv, lib, workdir, job.timeout_s)
@@ -297,11 +299,12 @@ def run_mutant(job: Job) -> Result:
             return Result(job.mutant_id, "timeout", f"timeout after {job.timeout_s:.0f} s", seconds=dt)
         if run.returncode == 0:
             return Result(job.mutant_id, "survived", seconds=dt)
+        failed = first_failure(run.output, workdir, Path(job.root))
         if run.returncode < 0:
             name = signal.Signals(-run.returncode).name
-            return Result(job.mutant_id, "killed", f"crash ({name})", first_failure(run.output, workdir), dt)
+            return Result(job.mutant_id, "killed", f"crash ({name})", failed, dt)
         if run.returncode in (1, 2):
-            return Result(job.mutant_id, "killed", first_failure(run.output, workdir), seconds=dt)
+            return Result(job.mutant_id, "killed", failed, seconds=dt)
         return Result(job.mutant_id, "error", detail=f"pytest exit {run.returncode}: {run.output[-300:]}",
                       seconds=dt)
     finally:
@@ -537,7 +540,8 @@ def _run(args: argparse.Namespace) -> int:
           f"{len(planned)} of {total} mutants on "
           f"{args.scheduler or f'{args.workers} local Dask workers'}")
     jobs = [Job(p.mutant_id, p.mutant, str(p.source), p.mutant.apply(texts[p.source]), recipe, argv_tests,
-                timeout_s, str(work / "mutants" / f"{k:05d}"), args.keep) for k, p in enumerate(planned)]
+                timeout_s, str(work / "mutants" / f"{k:05d}"), str(ROOT), args.keep)
+            for k, p in enumerate(planned)]
     by_id = {p.mutant_id: p for p in planned}
     done = 0
 
