@@ -418,7 +418,7 @@ def _statement_mutants(source: str, st: _Structure, add: Callable[[str, int, int
                             add("stmt-delete", t.start, toks[end].end, empty, t.line)
                         elif predicate and end > i + 1 and not (end == i + 2 and toks[i + 1].kind == "num"):
                             a, b = toks[i + 1].start, toks[end - 1].end
-                            add("return", a, b, f"({cast})!({source[a:b]})", toks[i + 1].line)
+                            add("return", a, b, f"({cast})(({source[a:b]}) == 0)", toks[i + 1].line)
                     elif _expression_statement(st, i):
                         add("stmt-delete", t.start, toks[end].end, empty, t.line)
             i += 1

@@ -68,7 +68,7 @@ def test_operators_on_a_snippet():
         ("constant", "1", "0"),  # x - 1
         ("stmt-delete", "acc += x - 1;", ";"), ("stmt-delete", "acc = acc + (int32_t)buf[0];", ";"),
         ("constant", "0", "1"),  # buf[0], {0}
-        ("return", "(uint8_t)(x >= limit)", "(uint8_t)!((uint8_t)(x >= limit))"),
+        ("return", "(uint8_t)(x >= limit)", "(uint8_t)(((uint8_t)(x >= limit)) == 0)"),
         ("condition", "(above(x, 5) != 0u) && (x < 100)", "1"),
         ("condition", "(above(x, 5) != 0u) && (x < 100)", "0"),
     }
