@@ -285,3 +285,139 @@ def test_cs_charge_torque_is_the_charge_power(vcu, area):
     t_chg = trq_for_power_Nm(20000 * 100 // 90, n)
     assert area.te_min(n) + 5 < o.td_Nm + t_chg < area.te_max(n) - 5, "the test's premise"
     assert -o.isg_trq_Nm == pytest.approx(t_chg, abs=0.15)
+
+
+# ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
+
+INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in dbc/phsb.dbc
+
+
+def feed(vcu: Vcu, codec, t_ms: int, soc: float = 50.0, v: float = 0.0, acc: float = 0.0,
+         charge: int = 0, skip: tuple[str, ...] = ()) -> list[tuple[int, bytes]]:
+    """Every input frame due at t_ms (10 ms ones always, 20 ms ones every other), then
+    the 10 ms task; the frames the controller sends."""
+    n = round(v * RPM_PER_KMH)
+    frames = {
+        "DRV_Pedal": {"acc_pedal_pml": acc, "brk_pedal_pml": 0, "charge_event": charge},
+        "CHS_Speed": {"veh_spd_c01kmh": v},
+        "TMC_Status": {"tm_spd_rpm": n, "tm_fault": 0},
+        "ISG_Status": {},
+        "ECU_Status": {"eng_spd_rpm": n},
+    }
+    if t_ms % 20 == 0:
+        frames |= {
+            "TMC_Limits": {"tm_trq_mot_max_dNm": 2500, "tm_trq_gen_max_dNm": 2500},
+            "ISG_Limits": {"isg_trq_mot_max_dNm": 1000, "isg_trq_gen_max_dNm": 1000},
+            "BMS_Status": {"soc_c01pct": soc, "pack_v_dV": 330},
+            "BMS_Limits": {"p_dis_max_hW": 150, "p_chg_max_hW": 100},
+        }
+    for name, sig in frames.items():
+        if name not in skip:
+            vcu.rx_frame(*codec.encode(name, sig))
+    return vcu.task_10ms()
+
+
+@pytest.fixture
+def codec():
+    from pyhil.frames import FrameCodec
+
+    return FrameCodec()
+
+
+def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
+    """Each frame the controller sends is exactly the DBC encoding of what it carries:
+    commands with a valid checksum and an alive counter stepping by one, the status frame
+    unsealed, every 100 ms exactly (vcu_can.c #139, #145-#153, #163-#170, #183, #184;
+    vcu_e2e.c #20-#29). Clutch open and closed, engine off and on."""
+    from pyhil.e2e import frame_checksum
+
+    names = {256: "VCU_PtCmd", 257: "VCU_AuxCmd", 768: "VCU_Status"}
+    vcu = Vcu(lib)
+    counters: dict[int, list[int]] = {256: [], 257: []}
+    status_at = []
+    engine_seen = False
+    for k in range(40):
+        v, acc = (20.0, 20.0) if k < 20 else (50.0, 30.0)
+        sent = feed(vcu, codec, 10 * k, v=v, acc=acc)
+        assert [fid for fid, _ in sent][:2] == [256, 257]
+        out = vcu.last_outputs()
+        engine_seen |= out.eng_on
+        for fid, data in sent:
+            if fid == 768:
+                status_at.append(k)
+            counter = None
+            if fid in counters:
+                assert data[-1] == frame_checksum(fid, data), f"checksum of {fid:#x}"
+                counter = data[-2] >> 4
+                counters[fid].append(counter)
+            sig = codec.decode(fid, data)
+            assert codec.encode(names[fid], sig, counter=counter) == (fid, data), names[fid]
+            if fid == 768:
+                assert sig["td_dNm"] == pytest.approx(out.td_Nm, abs=0.05)
+                assert sig["fault_flags"] == out.fault_flags
+        pt = codec.decode(256, dict(sent)[256])
+        assert pt["tm_trq_req_dNm"] == pytest.approx(out.tm_trq_Nm, abs=0.05)
+        assert pt["eng_on_req"] == out.eng_on and pt["clutch_req"] == out.clutch_closed
+    assert engine_seen
+    assert status_at == [0, 10, 20, 30]
+    for seq in counters.values():
+        assert seq == [k % 16 for k in range(40)]
+
+
+def test_rx_ids_lists_the_input_messages(lib):
+    """vcu_rx_ids, the port's receive filter (vcu_can.c #206-#218)."""
+    import ctypes as C
+
+    lib.vcu_rx_ids.restype = C.c_uint32
+    lib.vcu_rx_ids.argtypes = [C.POINTER(C.c_uint16), C.c_uint32]
+    ids = (C.c_uint16 * 16)(*([0xFFFF] * 16))
+    assert lib.vcu_rx_ids(ids, 16) == len(INPUT_IDS)
+    assert list(ids[:len(INPUT_IDS)]) == INPUT_IDS
+    ids = (C.c_uint16 * 16)(*([0xFFFF] * 16))
+    assert lib.vcu_rx_ids(ids, 3) == 3
+    assert list(ids[:4]) == [*INPUT_IDS[:3], 0xFFFF]
+
+
+def test_charge_event_from_the_pedal_frame(lib, codec):
+    """The charge event travels in DRV_Pedal (vcu_can.c #10): CD at 85 % -> EV."""
+    vcu = Vcu(lib)
+    t = 0
+    for soc in (50.0,) * 10 + (85.0,) * 16:
+        feed(vcu, codec, t, soc=soc)
+        t += 10
+    assert vcu.last_outputs().energy_mode == EM.CD
+    feed(vcu, codec, t, soc=85.0, charge=1)
+    feed(vcu, codec, t + 10, soc=85.0)
+    assert vcu.last_outputs().energy_mode == EM.EV
+
+
+def test_short_frame_counts_only_as_bad_length(lib, codec):
+    """A frame of the wrong length is dropped before any other check (vcu_can.c #59)."""
+    vcu = Vcu(lib)
+    fid, data = codec.encode("DRV_Pedal", {"acc_pedal_pml": 30, "brk_pedal_pml": 0})
+    vcu.rx_frame(fid, data[:-1])
+    assert vcu.rx_stats() == {"unknown_id": 0, "bad_length": 1, "bad_e2e": 0}
+
+
+def test_a_long_silence_stays_lost(lib, codec):
+    """Message ages saturate: after 655 s without frames the sources do not come back
+    as fresh when a 16-bit age would wrap (vcu_can.c #155)."""
+    vcu = Vcu(lib)
+    for k in range(5):
+        feed(vcu, codec, 10 * k, v=20.0)
+    for _ in range(6540):
+        vcu.task_10ms_batch()
+    for _ in range(40):
+        vcu.task_10ms_batch()
+        assert vcu.last_outputs().fault_flags & 0x1FF == 0x1FF
+
+
+def test_init_mid_drive_starts_afresh(lib, area):
+    """vcu_init on a used context is the same as a new one (vcu_step.c #1)."""
+    used = Vcu(lib)
+    start(used, 29.0, 30.0)
+    enter(used, at(30.0, soc_pct=29.0, acc_pedal_pct=40), 50)
+    used.reset()
+    new = Vcu(lib)
+    seq = [at(0, soc_pct=60.0)] * 3 + [at(10.0, soc_pct=60.0, acc_pedal_pct=30)] * 20
+    assert [used.step(i) for i in seq] == [new.step(i) for i in seq]
