@@ -296,7 +296,7 @@ def run_mutant(job: Job) -> Result:
         run = run_tests(job.test_argv, lib, workdir, job.timeout_s)
         dt = time.monotonic() - t0
         if run.returncode is None:
-            return Result(job.mutant_id, "timeout", f"timeout after {job.timeout_s:.0f} s", seconds=dt)
+            return Result(job.mutant_id, "timeout", detail=f"stopped after {job.timeout_s:.0f} s", seconds=dt)
         if run.returncode == 0:
             return Result(job.mutant_id, "survived", seconds=dt)
         failed = first_failure(run.output, workdir, Path(job.root))

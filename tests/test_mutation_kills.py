@@ -337,7 +337,7 @@ def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
     status_at = []
     engine_seen = False
     for k in range(40):
-        v, acc = (20.0, 20.0) if k < 20 else (50.0, 30.0)
+        v, acc = (20.0, 0.0) if k < 3 else (20.0, 20.0) if k < 20 else (50.0, 30.0)
         sent = feed(vcu, codec, 10 * k, v=v, acc=acc)
         assert [fid for fid, _ in sent][:2] == [256, 257]
         out = vcu.last_outputs()
