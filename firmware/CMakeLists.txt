@@ -20,6 +20,7 @@ set(VCU_CORE_SOURCES
   ${CORE_DIR}/vcu_can.c
   ${CORE_DIR}/vcu_e2e.c
   ${CORE_DIR}/vcu_energy.c
+  ${CORE_DIR}/vcu_safety.c
   ${CORE_DIR}/vcu_split.c
   ${CORE_DIR}/vcu_step.c
   ${CORE_DIR}/gen/phsb_can.c

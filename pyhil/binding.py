@@ -76,7 +76,17 @@ class Fault(IntEnum):
     SOC_JUMP = 1 << 10
     SPEED_IMPLAUSIBLE = 1 << 11
     SIGNAL_RANGE = 1 << 12
+    TORQUE_MON = 1 << 13
+    ENG_SPEED_IMPLAUSIBLE = 1 << 14
     SAFE_STOP = 1 << 15
+    ACC_RANGE = 1 << 16
+    DRIVER_RELEASE = 1 << 17
+    SAFETY_CLAMP = 1 << 18
+
+
+# Safety rules, in the order of vcu_t.safety.hits (firmware/vcu_c/core/vcu_safety.h).
+SAFETY_RULES = ("brake_priority", "friction", "direction", "engine_speed", "driver", "limits", "battery",
+                "rate")
 
 
 class RawInputs(C.Structure):
@@ -95,6 +105,9 @@ class RawInputs(C.Structure):
         ("soc_c01pct", C.c_uint16),
         ("p_dis_max_hW", C.c_uint16),
         ("p_chg_max_hW", C.c_uint16),
+        ("tm_trq_act_dNm", C.c_int16),
+        ("isg_trq_act_dNm", C.c_int16),
+        ("eng_trq_act_dNm", C.c_int16),
     ]
 
 
@@ -110,7 +123,7 @@ class RawOutputs(C.Structure):
         ("energy_mode", C.c_uint8),
         ("work_mode", C.c_uint8),
         ("series_sub", C.c_uint8),
-        ("fault_flags", C.c_uint16),
+        ("fault_flags", C.c_uint32),
         ("soc_used_c01pct", C.c_uint16),
         ("td_dNm", C.c_int32),
     ]
@@ -149,6 +162,17 @@ class RawCalib(C.Structure):
         ("soc_jump_confirm_frames", C.c_uint8),
         ("spd_plaus_c01kmh", C.c_uint16),
         ("spd_plaus_steps", C.c_uint8),
+        ("charge_spd_max_c01kmh", C.c_uint16),
+        ("regen_spd_min_rpm", C.c_int16),
+        ("clutch_hold_min_rpm", C.c_int16),
+        ("eng_spd_plaus_rpm", C.c_uint16),
+        ("eng_spd_plaus_steps", C.c_uint8),
+        ("drive_rate_max_dNm_per_step", C.c_int16),
+        ("trq_mon_tol_dNm", C.c_uint16),
+        ("trq_mon_tol_pct", C.c_uint8),
+        ("trq_mon_steps", C.c_uint8),
+        ("bms_pwr_tol_hW", C.c_uint16),
+        ("bms_pwr_tol_pct", C.c_uint8),
     ]
 
 
@@ -181,7 +205,9 @@ class Inputs:
     acc_pedal_pct: float = 0.0
     brk_pedal_pct: float = 0.0
     charge_event: bool = False
-    eng_spd_rpm: float = 0.0
+    # None: an ideal engine speed sensor, filled in by Vcu.step (the shaft's speed with
+    # the clutch closed, the APU set-point when running on its own, else 0).
+    eng_spd_rpm: float | None = None
     tm_trq_mot_max_Nm: float = 3000.0
     tm_trq_gen_max_Nm: float = 3000.0
     isg_trq_mot_max_Nm: float = 3000.0
@@ -189,6 +215,11 @@ class Inputs:
     p_dis_max_kW: float = 500.0
     p_chg_max_kW: float = 500.0
     valid: int = SRC_ALL
+    # Actual torques the machines report; None: ideal actuators (the last command),
+    # filled in by Vcu.step.
+    tm_trq_act_Nm: float | None = None
+    isg_trq_act_Nm: float | None = None
+    eng_trq_act_Nm: float | None = None
 
     def to_raw(self, raw: RawInputs | None = None) -> RawInputs:
         r = raw if raw is not None else RawInputs()
@@ -198,7 +229,7 @@ class Inputs:
         r.charge_event = 1 if self.charge_event else 0
         r.veh_spd_c01kmh = _clip(self.veh_spd_kmh * 100, 0, 0xFFFF)
         r.tm_spd_rpm = _clip(self.tm_spd_rpm, -32768, 32767)
-        r.eng_spd_rpm = _clip(self.eng_spd_rpm, -32768, 32767)
+        r.eng_spd_rpm = _clip(self.eng_spd_rpm or 0.0, -32768, 32767)
         r.tm_trq_mot_max_dNm = _clip(self.tm_trq_mot_max_Nm * 10, 0, 0xFFFF)
         r.tm_trq_gen_max_dNm = _clip(self.tm_trq_gen_max_Nm * 10, 0, 0xFFFF)
         r.isg_trq_mot_max_dNm = _clip(self.isg_trq_mot_max_Nm * 10, 0, 0xFFFF)
@@ -206,6 +237,10 @@ class Inputs:
         r.soc_c01pct = _clip(self.soc_pct * 100, 0, 0xFFFF)
         r.p_dis_max_hW = _clip(self.p_dis_max_kW * 10, 0, 0xFFFF)
         r.p_chg_max_hW = _clip(self.p_chg_max_kW * 10, 0, 0xFFFF)
+        for name in ("tm", "isg", "eng"):
+            act = getattr(self, f"{name}_trq_act_Nm")
+            if act is not None:
+                setattr(r, f"{name}_trq_act_dNm", _clip(act * 10, -32768, 32767))
         return r
 
 
@@ -268,26 +303,38 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
                 f"{C.sizeof(mirror)}: rebuild (`make build`) or update pyhil/binding.py"
             )
     lib.vcu_init.argtypes = [C.c_void_p, C.c_void_p]
-    lib.vcu_init.restype = None
+    lib.vcu_init.restype = C.c_int32
     lib.vcu_step.argtypes = [C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
-    lib.vcu_step.restype = None
+    lib.vcu_step.restype = C.c_int32
     lib.vcu_rx_frame.argtypes = [C.c_void_p, C.c_uint32, C.c_char_p, C.c_uint8]
-    lib.vcu_rx_frame.restype = None
+    lib.vcu_rx_frame.restype = C.c_int32
     lib.vcu_task_10ms.argtypes = [C.c_void_p]
-    lib.vcu_task_10ms.restype = None
+    lib.vcu_task_10ms.restype = C.c_int32
+    lib.vcu_tick_missed.argtypes = [C.c_void_p, C.c_uint32]
+    lib.vcu_tick_missed.restype = C.c_int32
     lib.vcu_tx_pop.argtypes = [C.c_void_p, C.POINTER(RawFrame)]
-    lib.vcu_tx_pop.restype = C.c_uint8
+    lib.vcu_tx_pop.restype = C.c_int32
     lib.vcu_rx_frames.argtypes = [C.c_void_p, C.c_char_p, C.c_uint32]
-    lib.vcu_rx_frames.restype = None
+    lib.vcu_rx_frames.restype = C.c_int32
     lib.vcu_tx_frames.argtypes = [C.c_void_p, C.c_void_p, C.c_uint32]
     lib.vcu_tx_frames.restype = C.c_uint32
     lib.vcu_rx_stats.argtypes = [C.c_void_p, C.POINTER(RawRxStats)]
-    lib.vcu_rx_stats.restype = None
+    lib.vcu_rx_stats.restype = C.c_int32
     lib.vcu_last_outputs.argtypes = [C.c_void_p, C.POINTER(RawOutputs)]
-    lib.vcu_last_outputs.restype = None
+    lib.vcu_last_outputs.restype = C.c_int32
+    lib.vcu_safety_hits.argtypes = [C.c_void_p, C.POINTER(C.c_uint32), C.c_uint32]
+    lib.vcu_safety_hits.restype = C.c_uint32
     lib.vcu_calib_defaults.argtypes = []
     lib.vcu_calib_defaults.restype = C.POINTER(RawCalib)
+    lib.vcu_calib_check.argtypes = [C.POINTER(RawCalib)]
+    lib.vcu_calib_check.restype = C.c_int32
+    lib.vcu_calib_problem.argtypes = [C.POINTER(RawCalib)]
+    lib.vcu_calib_problem.restype = C.c_char_p
     return lib
+
+
+# Error codes (firmware/vcu_c/core/vcu_calib.h).
+VCU_OK, VCU_ERR_ARG, VCU_ERR_CALIB, VCU_ERR_STATE, VCU_ERR_REJECTED = 0, -1, -2, -3, -4
 
 
 class Vcu:
@@ -314,7 +361,17 @@ class Vcu:
         return out
 
     def reset(self) -> None:
-        self._lib.vcu_init(self._ctx, C.byref(self.calib))
+        """vcu_init: a controller reset (also mid-drive). A calibration that the
+        firmware's check rejects raises BindingError naming the broken rule."""
+        self._raw_out = RawOutputs()
+        rc = self._lib.vcu_init(self._ctx, C.byref(self.calib))
+        if rc != VCU_OK:
+            why = self._lib.vcu_calib_problem(C.byref(self.calib)).decode()
+            raise BindingError(f"calibration rejected by the controller (code {rc}): {why}")
+
+    def calib_problem(self, calib: RawCalib) -> str:
+        """The first rule `calib` breaks ("" when it passes vcu_calib_check)."""
+        return self._lib.vcu_calib_problem(C.byref(calib)).decode()
 
     def step_raw(self, raw: RawInputs) -> RawOutputs:
         self._lib.vcu_step(self._ctx, C.byref(raw), C.byref(self._raw_out))
@@ -323,8 +380,35 @@ class Vcu:
     def last_raw_outputs(self) -> RawOutputs:
         return self._raw_out
 
+    def last_raw_inputs(self) -> RawInputs:
+        """The inputs of the last `step` (with what it filled in)."""
+        return self._raw_in
+
     def step(self, inputs: Inputs) -> Outputs:
-        return Outputs.from_raw(self.step_raw(inputs.to_raw(self._raw_in)))
+        """One step; machines whose actual torque is not given report the last command
+        (ideal actuators), and an engine speed not given follows the last clutch and
+        APU commands (ideal sensor)."""
+        raw = inputs.to_raw(self._raw_in)
+        last = self._raw_out
+        if inputs.eng_spd_rpm is None:
+            raw.eng_spd_rpm = (raw.tm_spd_rpm if last.clutch_closed
+                               else min(last.eng_spd_req_rpm, 32767) if last.eng_on else 0)
+        if inputs.tm_trq_act_Nm is None:
+            raw.tm_trq_act_dNm = last.tm_trq_dNm
+        if inputs.isg_trq_act_Nm is None:
+            raw.isg_trq_act_dNm = last.isg_trq_dNm
+        if inputs.eng_trq_act_Nm is None:
+            raw.eng_trq_act_dNm = last.eng_trq_dNm
+        return Outputs.from_raw(self.step_raw(raw))
+
+    def tick_missed(self, periods: int) -> int:
+        return self._lib.vcu_tick_missed(self._ctx, periods)
+
+    def safety_hits(self) -> dict[str, int]:
+        """How often each safety rule changed a command since vcu_init."""
+        buf = (C.c_uint32 * len(SAFETY_RULES))()
+        n = self._lib.vcu_safety_hits(self._ctx, buf, len(SAFETY_RULES))
+        return {SAFETY_RULES[i]: int(buf[i]) for i in range(n)}
 
     def rx_frame(self, frame_id: int, data: bytes) -> None:
         self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data))
@@ -349,7 +433,7 @@ class Vcu:
         """Run the 10 ms task; return the frames it sends as (id, payload)."""
         self._lib.vcu_task_10ms(self._ctx)
         out = []
-        while self._lib.vcu_tx_pop(self._ctx, C.byref(self._frame)):
+        while self._lib.vcu_tx_pop(self._ctx, C.byref(self._frame)) == 1:
             out.append((self._frame.id, bytes(self._frame.data[: self._frame.dlc])))
         return out
 
@@ -370,6 +454,7 @@ def calib_field_names() -> list[str]:
 
 
 __all__ = [
+    "SAFETY_RULES",
     "SRC_ALL",
     "BindingError",
     "EnergyMode",

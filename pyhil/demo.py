@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .binding import EnergyMode, Inputs, Outputs, RawInputs, SeriesSub, Vcu, WorkMode, raw_fields
+from .binding import EnergyMode, Inputs, Outputs, SeriesSub, Vcu, WorkMode, raw_fields
 from .params import Vehicle
 
 STEP_S = 0.01
@@ -30,6 +30,7 @@ class Phase:
 
 
 PHASES = (
+    Phase("Key on, accelerator released (the safety layer waits for it)", 0.1, (75, 75), (0, 0)),
     Phase("EV: pull away", 3.0, (75, 74), (0, 30), acc_pct=40),
     Phase("EV: brake (no regen in EV)", 2.0, (74, 74), (30, 12), brk_pct=15),
     Phase("SoC falls through 65 %", 3.0, (66, 64), (12, 25), acc_pct=20),
@@ -91,7 +92,6 @@ def run(record: Path | None = None, outputs: Path | None = None, echo=print) -> 
     current: Phase | None = None
     last: Outputs | None = None
     last_v = 0.0
-    raw = RawInputs()
     t = 0.0
     echo(f"{'t [s]':>6}  {'SoC %':>5} {'v km/h':>6}  decision")
     for ph, inp in script():
@@ -100,10 +100,10 @@ def run(record: Path | None = None, outputs: Path | None = None, echo=print) -> 
                 echo(f"{t:6.2f}  {last.soc_used_pct:5.1f} {last_v:6.1f}  {describe(last)}")
             echo(f"-- {ph.name}")
             current = ph
-        inp.to_raw(raw)
-        o = Outputs.from_raw(vcu.step_raw(raw))
+        # Ideal actuators and engine speed sensor (Vcu.step fills them in).
+        o = vcu.step(inp)
         if record:
-            in_rows.append(raw_fields(raw))
+            in_rows.append(raw_fields(vcu.last_raw_inputs()))
         if outputs:
             out_rows.append(raw_fields(vcu.last_raw_outputs()))
         if prev is not None and o.energy_mode != prev.energy_mode:

@@ -23,8 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 HOST_RUNNER = ROOT / "build" / "host" / "vcu_golden"
 MCU_IMAGE = ROOT / "build" / "cortex-m4" / "vcu_golden_mcu.elf"
-IN_FMT = struct.Struct("<14H")
-OUT_FMT = struct.Struct("<12HiI")
+IN_FMT = struct.Struct("<17H")
+OUT_FMT = struct.Struct("<10HIHiI")
 OUT_FIELDS = ("tm_trq_dNm", "isg_trq_dNm", "eng_trq_dNm", "eng_spd_req_rpm", "brk_fric_daNm", "eng_on",
               "clutch_closed", "energy_mode", "work_mode", "series_sub", "fault_flags", "soc_used_c01pct",
               "td_dNm")

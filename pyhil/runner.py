@@ -97,6 +97,10 @@ class Loop:
         raw.veh_spd_c01kmh = int(p.body.v_mps * 360.0 + 0.5)
         raw.tm_spd_rpm = int(n + 0.5)
         raw.eng_spd_rpm = int(p.eng_spd_rpm + 0.5)
+        # What the machines deliver (last step), for the controller's torque monitoring.
+        raw.tm_trq_act_dNm = int(round(p.tm_trq_Nm * 10.0))
+        raw.isg_trq_act_dNm = int(round(p.isg_trq_Nm * 10.0))
+        raw.eng_trq_act_dNm = int(round(p.eng_trq_Nm * 10.0))
         raw.tm_trq_mot_max_dNm = raw.tm_trq_gen_max_dNm = int(p.tm.max_torque_Nm(n) * 10.0)
         raw.isg_trq_mot_max_dNm = raw.isg_trq_gen_max_dNm = int(p.isg.max_torque_Nm(p.eng_spd_rpm) * 10.0)
         soc = int(p.battery.soc * 10000.0 + 0.5)

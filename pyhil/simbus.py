@@ -144,7 +144,7 @@ class SimBus:
                 pend.eng_spd_req_rpm = d["eng_spd_req_rpm"]
                 self.modes = (int(d["energy_mode"]), int(d["work_mode"]), self.modes[2])
             elif fid == 0x300:
-                self.modes = (self.modes[0], self.modes[1], d["td_dNm"])
+                self.modes = (self.modes[0], self.modes[1], d["td_Nm"])
         return self.modes
 
     def _decode(self, fid: int, data: bytes) -> dict:

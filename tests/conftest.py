@@ -54,8 +54,12 @@ def area() -> Area:
 
 
 def settle(vcu: Vcu, inputs: Inputs, steps: int = 60):
-    """Hold the inputs long enough for the demand filter to settle; last outputs."""
-    out = None
+    """Hold the inputs long enough for the demand filter to settle; last outputs.
+    The driver first lifts the accelerator for one step, as the safety layer asks of
+    every start (and every recovery) before it allows drive torque."""
+    from dataclasses import replace
+
+    out = vcu.step(replace(inputs, acc_pedal_pct=0.0))
     for _ in range(steps):
         out = vcu.step(inputs)
     return out

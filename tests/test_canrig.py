@@ -42,7 +42,7 @@ def test_virtual_bus_agrees_with_sim_and_logs_frames(tmp_path, sim_run, lib):
     assert same(sim_run, res.summary) == {}, "the python-can path gives the in-process sim's run"
     assert res.summary["mode_switches"], "the regression crosses an energy-mode switch"
     b = res.bus_stats
-    assert b["frames_per_s_avg"] == pytest.approx(1010, abs=1), "12 messages plus RIG_Sync"
+    assert b["frames_per_s_avg"] == pytest.approx(1020, abs=1), "13 messages plus RIG_Sync"
     db = cantools.database.load_file(str(ROOT / "dbc" / "phsb.dbc"))
     for log in ("frames.log", "frames.blf"):
         msgs = list(can.LogReader(str(tmp_path / log)))

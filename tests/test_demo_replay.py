@@ -21,7 +21,7 @@ def test_demo_visits_every_mode_and_replay_matches(tmp_path):
     r = subprocess.run([str(REPLAY), str(inputs)], capture_output=True, text=True, check=True)
     replayed = list(csv.DictReader(r.stdout.splitlines()))
     expected = list(csv.DictReader(outputs.open()))
-    assert len(replayed) == len(expected) == 3600
+    assert len(replayed) == len(expected) == 3610  # 10 key-on steps, then 36 s
     for k, (a, b) in enumerate(zip(replayed, expected, strict=True)):
         assert {f: a[f] for f in b} == b, f"step {k}"
 

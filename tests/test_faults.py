@@ -23,7 +23,9 @@ class Bench:
         self.override: dict[str, dict[str, float]] = {}
         self.corrupt: set[str] = set()
         self.freeze_counter: set[str] = set()
-        self.set(soc=soc, v=v, acc=acc, brk=brk)
+        self.set(soc=soc, v=v, acc=0.0, brk=brk)
+        self.step()  # key on with the accelerator released (the safety layer asks it)
+        self.set(acc=acc)
 
     def set(self, soc=None, v=None, acc=None, brk=None, tm_fault=0) -> None:
         s = getattr(self, "state", {"soc": 50.0, "v": 50.0, "acc": 0.0, "brk": 0.0})
@@ -35,13 +37,15 @@ class Bench:
 
     def frames(self):
         s = self.state
+        last = self.vcu.last_outputs()
         n = VEH.shaft_rpm_from_kmh(s["v"])
         fast = {
             "DRV_Pedal": {"acc_pedal_pml": s["acc"], "brk_pedal_pml": s["brk"]},
             "CHS_Speed": {"veh_spd_c01kmh": s["v"]},
-            "TMC_Status": {"tm_spd_rpm": round(n), "tm_fault": s["tm_fault"]},
-            "ISG_Status": {},
-            "ECU_Status": {"eng_spd_rpm": round(n)},
+            # Ideal actuators: each machine reports the torque it was last commanded.
+            "TMC_Status": {"tm_spd_rpm": round(n), "tm_fault": s["tm_fault"], "tm_trq_act_dNm": last.tm_trq_Nm},
+            "ISG_Status": {"isg_trq_act_dNm": last.isg_trq_Nm},
+            "ECU_Status": {"eng_spd_rpm": self.engine_rpm(n, last), "eng_trq_act_dNm": last.eng_trq_Nm},
         }
         slow = {
             "TMC_Limits": {"tm_trq_mot_max_dNm": 2500, "tm_trq_gen_max_dNm": 2500},
@@ -53,6 +57,14 @@ class Bench:
         if self.t_ms % 20 == 0:
             out.update(slow)
         return out
+
+    @staticmethod
+    def engine_rpm(shaft_rpm: float, last) -> float:
+        """An ideal engine: on the shaft when clutched, at the APU set-point when running
+        on its own, else stopped."""
+        if last.clutch_closed:
+            return round(shaft_rpm)
+        return last.eng_spd_req_rpm if last.eng_on else 0
 
     def step(self, n: int = 1):
         sent = []
@@ -212,14 +224,23 @@ def test_soc_out_of_range_rejected(bench):
     assert o["faults"] & Fault.SIGNAL_RANGE and o["last"].soc_used_pct == 50.0
 
 
-def test_pedal_out_of_range_clamped(lib):
+def test_accelerator_out_of_range_counts_as_released_until_released(lib):
     b = Bench(lib, v=20, acc=0)
     b.step(10)
-    b.override["DRV_Pedal"] = {"acc_pedal_pml": 102.3}  # raw 1023 > 1000
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 102.3}  # raw 1023 > 1000: a broken sensor
+    o = b.step(1)
+    assert o["faults"] & Fault.SIGNAL_RANGE and o["faults"] & Fault.ACC_RANGE
     o = b.step(100)
-    assert o["faults"] & Fault.SIGNAL_RANGE
-    ttot = 13379 / 10  # drive motor peak torque at 20 km/h (609 rpm)
-    assert o["last"].td_Nm == pytest.approx(ttot, abs=1), "clamped to 100 %"
+    assert o["last"].td_Nm == 0 and o["tm_trq_req_dNm"] == 0, "out of range counts as 0, not 100 %"
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 40.0}  # back in range, but still pressed
+    o = b.step(20)
+    assert o["faults"] & Fault.ACC_RANGE and o["tm_trq_req_dNm"] == 0, "needs a release first"
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 0.0}
+    o = b.step(1)
+    assert not o["faults"] & Fault.ACC_RANGE
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 40.0}
+    o = b.step(1)
+    assert 0 < o["tm_trq_req_dNm"] <= 1000, "drive torque restarts from 0, rate limited"
 
 
 def test_speed_implausible_opens_clutch(bench):
@@ -268,12 +289,14 @@ def test_frame_level_runs_the_same_rules_as_signal_level(lib):
 
     b = Bench(lib, soc=45.0, v=0.0, acc=0.0)
     ref = Vcu(lib)
+    ref.step(Inputs(soc_pct=45.0, tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
+                    isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))  # the bench's key-on
     for k in range(300):
         v = min(60.0, 0.25 * k)
         b.set(v=v, acc=40.0 if k < 200 else 0.0, brk=0.0 if k < 200 else 15.0)
         o = b.step(1)["last"]
         n = round(VEH.shaft_rpm_from_kmh(v))
-        r = ref.step(Inputs(soc_pct=45.0, veh_spd_kmh=round(v, 2), tm_spd_rpm=n, eng_spd_rpm=n,
+        r = ref.step(Inputs(soc_pct=45.0, veh_spd_kmh=round(v, 2), tm_spd_rpm=n,
                             acc_pedal_pct=b.state["acc"], brk_pedal_pct=b.state["brk"],
                             tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
                             isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))

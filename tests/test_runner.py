@@ -58,7 +58,7 @@ def test_sim_bus_statistics(runs):
     _, res = runs["sim"]
     b = res.bus_stats
     assert b["error_frames"] == 0
-    assert b["frames_per_s_avg"] == pytest.approx(910, abs=1), "9 rig messages + 3 controller messages"
+    assert b["frames_per_s_avg"] == pytest.approx(920, abs=1), "9 rig messages + 4 controller messages"
     assert 15.0 < b["load_avg_pct"] <= b["load_peak_pct"] <= 22.9, "exact stuffing, under the worst case"
     for s in b["per_id"].values():
         assert s["mean_ms"] == pytest.approx(s["dbc_cycle_ms"], abs=0.01)

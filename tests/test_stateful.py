@@ -13,7 +13,7 @@ from conftest import Area
 from hypothesis import note
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from pyhil.binding import SRC_ALL, EnergyMode, Inputs, Outputs, Src, Vcu, WorkMode, load_library
+from pyhil.binding import SRC_ALL, EnergyMode, Fault, Inputs, Outputs, Src, Vcu, WorkMode, load_library
 
 LIB = load_library()
 AREA = Area()
@@ -126,7 +126,8 @@ class Drive(RuleBasedStateMachine):
         if o.eng_trq_Nm:
             assert o.eng_on
             assert o.eng_trq_Nm <= AREA.engine.full_load(n_eng) + TOL_NM, "engine beyond full load"
-            assert o.eng_trq_Nm >= AREA.te_min(n_eng) - TOL_NM, "engine below its optimal area"
+            if not o.fault_flags & Fault.SAFETY_CLAMP:  # the strategy's choice, not the safety layer's cut
+                assert o.eng_trq_Nm >= AREA.te_min(n_eng) - TOL_NM, "engine below its optimal area"
             if o.eng_trq_Nm > AREA.te_max(n_eng) + TOL_NM:
                 # Only for driving priority: the demand itself is above the area.
                 assert o.td_Nm > AREA.te_max(n_eng) and o.eng_trq_Nm <= o.td_Nm + TOL_NM

@@ -7,6 +7,13 @@
 
 #include <stdint.h>
 
+/* Error codes of the public functions (negative; VCU_OK is 0). */
+#define VCU_OK           0
+#define VCU_ERR_ARG      (-1) /* a NULL pointer or an argument out of range */
+#define VCU_ERR_CALIB    (-2) /* the calibration breaks a rule of vcu_calib_check */
+#define VCU_ERR_STATE    (-3) /* the context was not initialised successfully */
+#define VCU_ERR_REJECTED (-4) /* a received frame was dropped (and counted) */
+
 typedef struct {
     /* Energy modes (paper 4, Fig. 6) */
     uint16_t soc_cd_c01pct;        /* EV while SoC > this */
@@ -50,8 +57,27 @@ typedef struct {
     uint8_t soc_jump_confirm_frames; /* a jump confirmed this many frames is accepted */
     uint16_t spd_plaus_c01kmh;       /* |wheel speed - motor speed| above this ... */
     uint8_t spd_plaus_steps;         /* ... for this many steps -> implausible */
+    uint16_t charge_spd_max_c01kmh;  /* a charge event counts only below this speed */
+
+    /* Safety layer (docs/safety.md) */
+    int16_t regen_spd_min_rpm;           /* negative motor torque only above this shaft speed */
+    int16_t clutch_hold_min_rpm;         /* a closed clutch opens below this shaft speed */
+    uint16_t eng_spd_plaus_rpm;          /* clutch closed: |engine - shaft speed| above this ... */
+    uint8_t eng_spd_plaus_steps;         /* ... for this many steps -> implausible */
+    int16_t drive_rate_max_dNm_per_step; /* largest increase of drive torque per step */
+    uint16_t trq_mon_tol_dNm;            /* torque monitoring: tolerance, absolute ... */
+    uint8_t trq_mon_tol_pct;             /* ... plus this share of the command */
+    uint8_t trq_mon_steps;               /* deviation for this many steps -> fault */
+    uint16_t bms_pwr_tol_hW;             /* electric power may exceed the BMS limits by this ... */
+    uint8_t bms_pwr_tol_pct;             /* ... plus this share of the machines' power */
 } vcu_calib_t;
 
 extern const vcu_calib_t vcu_calib_default;
+
+/* VCU_OK when every field is in its range and the fields agree with each other
+ * (docs/calibration.md); VCU_ERR_CALIB otherwise, VCU_ERR_ARG for NULL. */
+int32_t vcu_calib_check(const vcu_calib_t *cal);
+/* The first rule a calibration breaks, for the port's message; "" when none. */
+const char *vcu_calib_problem(const vcu_calib_t *cal);
 
 #endif /* VCU_CALIB_H */

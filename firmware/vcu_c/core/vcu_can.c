@@ -42,6 +42,7 @@ static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
         phsb_tmc_status_t m;
         phsb_tmc_status_unpack(&m, buf);
         in->tm_spd_rpm = m.tm_spd_rpm;
+        in->tm_trq_act_dNm = m.tm_trq_act_dNm;
         return (uint8_t)(m.tm_fault == 0u);
     }
     case PHSB_MSG_TMC_LIMITS: {
@@ -54,6 +55,7 @@ static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
     case PHSB_MSG_ISG_STATUS: {
         phsb_isg_status_t m;
         phsb_isg_status_unpack(&m, buf);
+        in->isg_trq_act_dNm = m.isg_trq_act_dNm;
         return (uint8_t)(m.isg_fault == 0u);
     }
     case PHSB_MSG_ISG_LIMITS: {
@@ -67,6 +69,7 @@ static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
         phsb_ecu_status_t m;
         phsb_ecu_status_unpack(&m, buf);
         in->eng_spd_rpm = (int16_t)vcu_min_i32(m.eng_spd_rpm, INT16_MAX);
+        in->eng_trq_act_dNm = m.eng_trq_act_dNm;
         return 1u;
     }
     case PHSB_MSG_BMS_STATUS: {
@@ -87,17 +90,28 @@ static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
     }
 }
 
-void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
+static uint32_t timeout_ms(const vcu_t *v, uint32_t idx)
 {
+    return (uint32_t)phsb_msgs[idx].cycle_ms * v->cal->rx_timeout_cycles;
+}
+
+int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
+{
+    if (v == NULL) {
+        return VCU_ERR_ARG;
+    }
+    if (v->cal == NULL) {
+        return VCU_ERR_STATE;
+    }
     const int32_t idx = phsb_msg_find(id);
     if ((idx < 0) || (rx_source[idx] == 0u)) {
         v->rx_unknown_frames = sat_inc_u32(v->rx_unknown_frames);
-        return;
+        return VCU_ERR_REJECTED;
     }
     const phsb_msg_info_t *info = &phsb_msgs[idx];
     if ((data == NULL) || (dlc != info->dlc)) {
         v->rx_bad_length_frames = sat_inc_u32(v->rx_bad_length_frames);
-        return;
+        return VCU_ERR_REJECTED;
     }
     uint8_t buf[8] = {0};
     for (uint32_t i = 0u; i < dlc; i++) {
@@ -107,8 +121,12 @@ void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
     if (info->e2e != 0u) {
         const uint8_t counter = vcu_e2e_counter(buf, dlc);
         const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
+        /* A new sequence starts with the first frame ever and after a timeout (the
+         * sender's counter moved on while nothing arrived). */
+        const uint8_t restart =
+            (uint8_t)((slot->seen == 0u) || (slot->age_ms > timeout_ms(v, (uint32_t)idx)));
         const uint8_t counter_ok =
-            (uint8_t)((slot->seen == 0u) || ((step >= 1u) && (step <= v->cal->e2e_max_counter_step)));
+            (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= v->cal->e2e_max_counter_step)));
         const uint8_t checksum_ok = (uint8_t)(buf[dlc - 1u] == vcu_e2e_checksum(id, buf, dlc));
         if ((checksum_ok == 0u) || (counter_ok == 0u)) {
             v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
@@ -120,7 +138,7 @@ void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
             if (checksum_ok != 0u) {
                 slot->last_counter = counter;
             }
-            return;
+            return VCU_ERR_REJECTED;
         }
         slot->last_counter = counter;
     }
@@ -128,6 +146,7 @@ void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
     slot->bad_run = (decode(v, idx, buf) != 0u) ? 0u : UINT8_MAX;
     slot->age_ms = 0u;
     slot->seen = 1u;
+    return VCU_OK;
 }
 
 static uint16_t rx_valid_mask(const vcu_t *v)
@@ -135,8 +154,7 @@ static uint16_t rx_valid_mask(const vcu_t *v)
     uint16_t valid = 0u;
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
         const vcu_rx_slot_t *slot = &v->rx[i];
-        const uint32_t timeout_ms = (uint32_t)phsb_msgs[i].cycle_ms * v->cal->rx_timeout_cycles;
-        if ((rx_source[i] != 0u) && (slot->seen != 0u) && (slot->age_ms <= timeout_ms) &&
+        if ((rx_source[i] != 0u) && (slot->seen != 0u) && (slot->age_ms <= timeout_ms(v, i)) &&
             (slot->bad_run < v->cal->e2e_fault_frames)) {
             valid |= rx_source[i];
         }
@@ -147,7 +165,7 @@ static uint16_t rx_valid_mask(const vcu_t *v)
 static void tx_push(vcu_t *v, uint32_t idx, const uint8_t buf[8])
 {
     if (v->tx_len >= VCU_TX_QUEUE_LEN) {
-        return; /* cannot happen with three messages; kept for safety */
+        return; /* cannot happen with four messages; kept for safety */
     }
     vcu_frame_t *f = &v->tx[v->tx_len];
     f->id = phsb_msgs[idx].id;
@@ -192,52 +210,107 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
         const phsb_vcu_status_t st = {
             .soc_used_c01pct = out->soc_used_c01pct,
             .fault_flags = out->fault_flags,
-            .rx_bad_frames =
-                sat_u16_u32(v->rx_unknown_frames + v->rx_bad_length_frames + v->rx_bad_e2e_frames),
-            .td_dNm = vcu_sat_i16(out->td_dNm),
+            .td_Nm = vcu_sat_i16(out->td_dNm / 10),
         };
         phsb_vcu_status_pack(buf, &st);
         tx_push(v, PHSB_MSG_VCU_STATUS, buf);
+        uint32_t hits = 0u;
+        for (uint32_t i = 0u; i < VCU_SAFETY_RULES; i++) {
+            hits += v->safety.hits[i] & 0xFFFFu; /* modulo 2^16 below: no overflow */
+        }
+        /* Free-running counters, sent modulo 2^16: a receiver takes differences. */
+        const phsb_vcu_diag_t dg = {
+            .rx_unknown_frames = (uint16_t)(v->rx_unknown_frames & 0xFFFFu),
+            .rx_bad_length_frames = (uint16_t)(v->rx_bad_length_frames & 0xFFFFu),
+            .rx_bad_e2e_frames = (uint16_t)(v->rx_bad_e2e_frames & 0xFFFFu),
+            .safety_clamps = (uint16_t)(hits & 0xFFFFu),
+        };
+        phsb_vcu_diag_pack(buf, &dg);
+        tx_push(v, PHSB_MSG_VCU_DIAG, buf);
     }
 }
 
-void vcu_task_10ms(vcu_t *v)
+static void age_slots(vcu_t *v, uint32_t ms)
 {
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
-        const uint32_t age = (uint32_t)v->rx[i].age_ms + VCU_STEP_MS;
+        const uint32_t age = (uint32_t)v->rx[i].age_ms + ms;
         v->rx[i].age_ms = sat_u16_u32(age);
     }
+}
+
+int32_t vcu_task_10ms(vcu_t *v)
+{
+    if (v == NULL) {
+        return VCU_ERR_ARG;
+    }
+    if (v->cal == NULL) {
+        return VCU_ERR_STATE;
+    }
+    age_slots(v, VCU_STEP_MS);
     vcu_inputs_t in = v->rx_in;
     in.valid = rx_valid_mask(v);
     vcu_outputs_t out;
-    vcu_step(v, &in, &out);
+    (void)vcu_step(v, &in, &out); /* cannot fail: arguments checked above */
     v->tx_len = 0u;
     v->tx_next = 0u;
     tx_build(v, &out);
     v->time_ms += VCU_STEP_MS;
+    return VCU_OK;
 }
 
-uint8_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame)
+int32_t vcu_tick_missed(vcu_t *v, uint32_t periods)
 {
+    if (v == NULL) {
+        return VCU_ERR_ARG;
+    }
+    if (v->cal == NULL) {
+        return VCU_ERR_STATE;
+    }
+    /* Ages saturate at 65.535 s, far beyond any timeout: clamp the product first. */
+    const uint32_t ms = ((periods < 6554u) ? periods : 6554u) * VCU_STEP_MS;
+    age_slots(v, ms);
+    v->time_ms += ms;
+    return VCU_OK;
+}
+
+int32_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame)
+{
+    if ((v == NULL) || (frame == NULL)) {
+        return VCU_ERR_ARG;
+    }
     if (v->tx_next >= v->tx_len) {
-        return 0u;
+        return 0;
     }
     *frame = v->tx[v->tx_next];
     v->tx_next++;
-    return 1u;
+    return 1;
 }
 
-void vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n)
+int32_t vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n)
 {
-    for (uint32_t i = 0u; i < n; i++) {
-        vcu_rx_frame(v, frames[i].id, frames[i].data, frames[i].dlc);
+    if ((v == NULL) || ((frames == NULL) && (n > 0u))) {
+        return VCU_ERR_ARG;
     }
+    if (v->cal == NULL) {
+        return VCU_ERR_STATE;
+    }
+    int32_t accepted = 0;
+    for (uint32_t i = 0u; i < n; i++) {
+        if ((vcu_rx_frame(v, frames[i].id, frames[i].data, frames[i].dlc) == VCU_OK) &&
+            (accepted < INT32_MAX)) {
+            accepted++;
+        }
+    }
+    return accepted;
 }
 
 uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
 {
+    if ((v == NULL) || (out == NULL)) {
+        return 0u;
+    }
     uint32_t n = 0u;
-    while ((n < max) && (vcu_tx_pop(v, &out[n]) != 0u)) {
+    while ((n < max) && (vcu_tx_pop(v, &out[n]) == 1)) {
         n++;
     }
     return n;
@@ -245,6 +318,9 @@ uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
 
 uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max)
 {
+    if (ids == NULL) {
+        return 0u;
+    }
     uint32_t n = 0u;
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
         if ((rx_source[i] != 0u) && (n < max)) {
@@ -255,14 +331,22 @@ uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max)
     return n;
 }
 
-void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
+int32_t vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
 {
+    if ((v == NULL) || (stats == NULL)) {
+        return VCU_ERR_ARG;
+    }
     stats->unknown_id = v->rx_unknown_frames;
     stats->bad_length = v->rx_bad_length_frames;
     stats->bad_e2e = v->rx_bad_e2e_frames;
+    return VCU_OK;
 }
 
-void vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out)
+int32_t vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out)
 {
+    if ((v == NULL) || (out == NULL)) {
+        return VCU_ERR_ARG;
+    }
     *out = v->last_out;
+    return VCU_OK;
 }

@@ -5,8 +5,12 @@
  *  - frame level:  vcu_rx_frame() for each received frame, vcu_task_10ms() once per
  *    10 ms, then vcu_tx_pop() until it returns 0 to collect the frames to send.
  * The frame level decodes, supervises (timeouts, alive counters, checksums) and then
- * calls the same vcu_step(). The core calls nothing of the OS and allocates nothing:
- * the caller owns the vcu_t.
+ * calls the same vcu_step(). Every command the strategy proposes passes the safety
+ * layer (vcu_safety.h, docs/safety.md) before it leaves vcu_step(). The core calls
+ * nothing of the OS and allocates nothing: the caller owns the vcu_t.
+ *
+ * Functions that can fail return VCU_OK (0) or a negative VCU_ERR_* code
+ * (vcu_calib.h); a context whose vcu_init() failed refuses every call.
  */
 #ifndef VCU_CORE_H
 #define VCU_CORE_H
@@ -55,15 +59,18 @@ enum {
     VCU_SRC_ALL = 0x1FFu
 };
 
-/* Fault flags (docs/faults.md): bits 0-8 mirror the lost sources, then the
- * plausibility faults. */
-enum {
-    VCU_F_PEDAL_BOTH = 1u << 9,
-    VCU_F_SOC_JUMP = 1u << 10,
-    VCU_F_SPEED_IMPLAUSIBLE = 1u << 11,
-    VCU_F_SIGNAL_RANGE = 1u << 12,
-    VCU_F_SAFE_STOP = 1u << 15
-};
+/* Fault flags (docs/faults.md, docs/safety.md): bits 0-8 mirror the lost sources,
+ * then the plausibility faults and the safety layer's states. */
+#define VCU_F_PEDAL_BOTH            ((uint32_t)1u << 9)
+#define VCU_F_SOC_JUMP              ((uint32_t)1u << 10)
+#define VCU_F_SPEED_IMPLAUSIBLE     ((uint32_t)1u << 11)
+#define VCU_F_SIGNAL_RANGE          ((uint32_t)1u << 12)
+#define VCU_F_TORQUE_MON            ((uint32_t)1u << 13) /* an actual torque does not follow its command */
+#define VCU_F_ENG_SPEED_IMPLAUSIBLE ((uint32_t)1u << 14) /* clutch closed, engine and shaft speed differ */
+#define VCU_F_SAFE_STOP             ((uint32_t)1u << 15)
+#define VCU_F_ACC_RANGE             ((uint32_t)1u << 16) /* accelerator out of range: 0 until released */
+#define VCU_F_DRIVER_RELEASE        ((uint32_t)1u << 17) /* drive torque waits for a released accelerator */
+#define VCU_F_SAFETY_CLAMP          ((uint32_t)1u << 18) /* the safety layer changed a command this step */
 
 typedef struct {
     uint16_t valid;         /* VCU_SRC_* bits */
@@ -80,6 +87,9 @@ typedef struct {
     uint16_t soc_c01pct;
     uint16_t p_dis_max_hW; /* BMS power limits (magnitudes) */
     uint16_t p_chg_max_hW;
+    int16_t tm_trq_act_dNm; /* actual torques reported by the machines (torque monitoring) */
+    int16_t isg_trq_act_dNm;
+    int16_t eng_trq_act_dNm;
 } vcu_inputs_t;
 
 typedef struct {
@@ -90,10 +100,10 @@ typedef struct {
     uint16_t brk_fric_daNm;   /* friction brake, total wheel torque */
     uint8_t eng_on;
     uint8_t clutch_closed;
-    uint8_t energy_mode; /* vcu_energy_mode_t */
-    uint8_t work_mode;   /* vcu_work_mode_t */
-    uint8_t series_sub;  /* vcu_series_sub_t */
-    uint16_t fault_flags;
+    uint8_t energy_mode;      /* vcu_energy_mode_t */
+    uint8_t work_mode;        /* vcu_work_mode_t */
+    uint8_t series_sub;       /* vcu_series_sub_t */
+    uint32_t fault_flags;     /* VCU_SRC_* (lost) and VCU_F_* bits */
     uint16_t soc_used_c01pct; /* the SoC the rules used */
     int32_t td_dNm;           /* driver demand at the drive shaft */
 } vcu_outputs_t;
@@ -114,19 +124,42 @@ typedef struct {
 
 #define VCU_TX_QUEUE_LEN 4u
 
+/* The safety layer's state (vcu_safety.c). */
+#define VCU_SAFETY_RULES 8u
+
 typedef struct {
-    const vcu_calib_t *cal;
+    uint8_t acc_fault;    /* accelerator seen out of range, not yet back and released */
+    uint8_t release_wait; /* no drive torque until the accelerator is seen released */
+    uint8_t brake_override;
+    uint8_t clutch_prev; /* the clutch command let through last step */
+    uint16_t brk_held_pml;
+    int32_t drive_prev_dNm; /* drive torque let through last step (>= 0) */
+    int16_t tm_hist_dNm[3]; /* commands let through, newest first (torque monitoring) */
+    int16_t isg_hist_dNm[3];
+    int16_t eng_hist_dNm[3];
+    uint8_t trq_mon_run[3]; /* up/down counters: drive motor, ISG, engine */
+    uint8_t trq_fault;      /* torque monitoring fault latched */
+    uint8_t clutch_steps;   /* steps the clutch has been closed (speed cross-check) */
+    uint8_t eng_spd_run;
+    uint8_t eng_spd_fault;
+    uint32_t hits[VCU_SAFETY_RULES]; /* how often each rule changed a command */
+} vcu_safety_t;
+
+typedef struct {
+    const vcu_calib_t *cal; /* NULL: not initialised (vcu_init failed or not called) */
     /* rule state */
     uint8_t energy_mode;
     uint8_t clutch_closed;
-    uint8_t brake_override; /* both pedals: accelerator ignored until released */
+    uint8_t charge_prev; /* charge_event of the last fresh pedal frame (edge detection) */
     int32_t td_prev_dNm;
     uint16_t soc_accepted_c01pct;
     uint8_t soc_have;
     uint8_t soc_jump_run;
     uint16_t soc_jump_candidate_c01pct;
-    uint8_t spd_implaus_run;
+    uint8_t spd_implaus_run; /* up/down counter */
+    uint8_t spd_implaus;
     uint16_t brk_held_pml; /* last valid brake pedal (pedal-loss reaction) */
+    vcu_safety_t safety;
     /* frame level */
     vcu_inputs_t rx_in; /* last decoded input values */
     vcu_rx_slot_t rx[PHSB_MSG_COUNT];
@@ -141,19 +174,28 @@ typedef struct {
     vcu_outputs_t last_out;
 } vcu_t;
 
-/* cal may be NULL for vcu_calib_default. */
-void vcu_init(vcu_t *v, const vcu_calib_t *cal);
+/* cal may be NULL for vcu_calib_default. A calibration that fails vcu_calib_check()
+ * is refused (VCU_ERR_CALIB) and the context stays unusable: the port reports it and
+ * does not start. After init (also a reset mid-drive) no drive torque is given
+ * until the accelerator has been seen released. */
+int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal);
 
-/* Signal level: one 10 ms step of the rules. */
-void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
+/* Signal level: one 10 ms step of the rules and the safety layer. */
+int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
 
-/* Frame level. Frames of unknown identifier or wrong length are counted and dropped. */
-void vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
-void vcu_task_10ms(vcu_t *v);
-uint8_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame);
-/* Batch forms, for ports (and bindings) that move frames in blocks: hand in n frames;
- * collect up to max frames to send, returning how many. */
-void vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n);
+/* Frame level. Frames of unknown identifier, wrong length or failing the alive
+ * counter / checksum check are counted and dropped (VCU_ERR_REJECTED). */
+int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
+int32_t vcu_task_10ms(vcu_t *v);
+/* The port missed this many 10 ms periods (an overrun): the receive supervision ages
+ * by them, so timeouts keep counting in time rather than in tasks run. */
+int32_t vcu_tick_missed(vcu_t *v, uint32_t periods);
+/* 1 and a frame to send, 0 when the queue is empty, < 0 on error. */
+int32_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame);
+/* Batch forms, for ports (and bindings) that move frames in blocks: hand in n frames
+ * (returns how many were accepted, or < 0); collect up to max frames to send,
+ * returning how many (0 on error). */
+int32_t vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n);
 uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max);
 
 typedef struct {
@@ -162,12 +204,15 @@ typedef struct {
     uint32_t bad_e2e;    /* checksum or alive-counter failures */
 } vcu_rx_stats_t;
 
-void vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats);
+int32_t vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats);
 /* The identifiers the controller receives, for the port's acceptance filters;
  * returns how many (at most max are written). */
 uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max);
 /* The commands of the last step (either API). */
-void vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out);
+int32_t vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out);
+/* How often each safety rule (docs/safety.md, R1..R8) changed a command; n entries
+ * at most; returns how many were written. */
+uint32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n);
 
 /* For bindings: sizes to check a foreign mirror of the structs against. */
 uint32_t vcu_sizeof_ctx(void);

@@ -52,25 +52,38 @@ static inline int32_t vcu_sub_sat(int32_t a, int32_t b)
     return vcu_sat_i64((int64_t)a - b);
 }
 
-/* x * num / den rounded toward zero, saturated; den must not be zero. */
+static inline int32_t vcu_neg_sat(int32_t x)
+{
+    return (x == INT32_MIN) ? INT32_MAX : -x;
+}
+
+/* x * num / den rounded toward zero, saturated; a zero den gives 0 (callers' inputs
+ * are validated, so this is a guard, not a result). The product of two int32 fits
+ * int64; the quotient is saturated. */
 static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
 {
-    return vcu_sat_i64(((int64_t)x * num) / den);
+    return (den == 0) ? 0 : vcu_sat_i64(((int64_t)x * num) / den);
 }
 
-/* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. */
+/* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. The speed is
+ * clamped to +-1,000,000 rpm (far beyond any machine) so the triple product fits
+ * int64: 2^31 * 2^20 * 2^14 < 2^63. */
 static inline int32_t vcu_power_W(int32_t trq_dNm, int32_t spd_rpm)
 {
-    return vcu_sat_i64(((int64_t)trq_dNm * spd_rpm * 10472) / 1000000);
+    const int64_t n = vcu_clamp_i32(spd_rpm, -1000000, 1000000);
+    return vcu_sat_i64(((int64_t)trq_dNm * n * 10472) / 1000000);
 }
 
-/* Torque for a power at a speed (dNm); zero at standstill, where no power flows. */
+/* Torque for a power at a speed (dNm); zero at standstill, where no power flows.
+ * |pwr_W| * 95493 < 2^31 * 2^17 fits int64. */
 static inline int32_t vcu_trq_from_power_dNm(int32_t pwr_W, int32_t spd_rpm)
 {
     return (spd_rpm == 0) ? 0 : vcu_sat_i64(((int64_t)pwr_W * 95493) / ((int64_t)spd_rpm * 1000));
 }
 
-/* A 1-D lookup table: x breakpoints strictly increasing; clamped at both ends. */
+/* A 1-D lookup table: x breakpoints strictly increasing; clamped at both ends. A
+ * table with no points reads 0; breakpoints that are not increasing read the lower
+ * point's value rather than dividing by zero or reading past the end. */
 typedef struct {
     const int16_t *x;
     const int16_t *y;
@@ -79,6 +92,9 @@ typedef struct {
 
 static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
 {
+    if (t->n == 0u) {
+        return 0;
+    }
     if (x <= t->x[0]) {
         return t->y[0];
     }
@@ -87,14 +103,18 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
         return t->y[last];
     }
     uint32_t i = 1u;
-    while (x > t->x[i]) { /* tables are short (<= 48 points): a scan is cheap */
+    while ((i < last) && (x > t->x[i])) { /* tables are short (<= 48 points): a scan is cheap */
         i++;
     }
     const int32_t x0 = t->x[i - 1u];
     const int32_t y0 = t->y[i - 1u];
     const int32_t dx = (int32_t)t->x[i] - x0;
     const int32_t dy = (int32_t)t->y[i] - y0;
-    return y0 + (int32_t)(((int64_t)dy * (x - x0)) / dx);
+    if (dx <= 0) {
+        return y0;
+    }
+    /* 0 < x - x0 <= dx < 2^16 and |dy| < 2^16: the quotient is within [y0, y1]. */
+    return y0 + (int32_t)(((int64_t)dy * ((int64_t)x - x0)) / dx);
 }
 
 #endif /* VCU_FXP_H */

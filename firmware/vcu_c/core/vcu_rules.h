@@ -26,6 +26,7 @@ typedef struct {
     uint16_t soc_c01pct;
     int32_t td_dNm;
     int32_t shaft_rpm; /* drive motor speed (= engine speed when clutched) */
+    int32_t eng_rpm;   /* engine speed the ECU reports */
     uint16_t v_c01kmh;
     uint16_t brk_pml;
     int32_t tm_mot_max_dNm; /* reported capability (magnitudes) */

@@ -162,7 +162,7 @@ static void drive_series(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_s
  * friction brakes the rest. */
 static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
-    const int32_t demand = -in->td_dNm;
+    const int32_t demand = vcu_neg_sat(in->td_dNm);
     int32_t regen = 0;
     if ((in->energy_mode != (uint8_t)VCU_EM_EV) && (in->v_c01kmh > cal->regen_v_min_c01kmh)) {
         regen = demand;
@@ -189,11 +189,24 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
     }
 }
 
+/* Series with the engine not yet turning at its minimum speed: the ISG spins it up to
+ * the set-point first (eng_on, no fuel), the drive motor runs on the battery alone. */
+static void series_start(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
+{
+    const int32_t spd = out->apu_spd_rpm;
+    *out = (vcu_split_t){0};
+    drive_electric(in, cal, out);
+    out->apu_spd_rpm = spd;
+    out->eng_on = 1u;
+}
+
 void vcu_split(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
     *out = (vcu_split_t){0};
+    /* The engine takes torque only once the ECU confirms it turns fast enough. */
+    const uint8_t eng_turning = (uint8_t)(in->eng_rpm >= cal->eng_spd_min_rpm);
     const uint8_t engine_on_shaft = (uint8_t)((in->clutch_closed != 0u) && (in->engine_allowed != 0u) &&
-                                              (vcu_abs_i32(in->shaft_rpm) >= cal->eng_spd_min_rpm));
+                                              (in->shaft_rpm >= cal->eng_spd_min_rpm) && (eng_turning != 0u));
     if (in->td_dNm < 0) {
         brake(in, cal, out);
     } else if (in->energy_mode == (uint8_t)VCU_EM_EV) {
@@ -212,8 +225,11 @@ void vcu_split(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *ou
         }
     } else if ((in->clutch_closed == 0u) && (in->engine_allowed != 0u)) {
         drive_series(in, cal, out);
+        if ((out->work_mode == (uint8_t)VCU_WM_SERIES) && (eng_turning == 0u)) {
+            series_start(in, cal, out);
+        }
     } else {
         drive_electric(in, cal, out);
     }
-    out->eng_on = (uint8_t)(out->eng_dNm > 0);
+    out->eng_on = (uint8_t)((out->eng_dNm > 0) || (out->eng_on != 0u));
 }

@@ -5,16 +5,27 @@
 #include "vcu_fxp.h"
 #include "gen/vcu_maps_gen.h"
 #include "vcu_rules.h"
+#include "vcu_safety.h"
 
 #define SOC_MAX_C01PCT   10000u
 #define PEDAL_MAX_PML    1000u
 #define SPEED_MAX_C01KMH ((uint16_t)PHSB_CHS_SPEED_VEH_SPD_C01KMH_MAX)
 
-void vcu_init(vcu_t *v, const vcu_calib_t *cal)
+int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal)
 {
+    if (v == NULL) {
+        return VCU_ERR_ARG;
+    }
     *v = (vcu_t){0};
-    v->cal = (cal != NULL) ? cal : &vcu_calib_default;
+    const vcu_calib_t *use = (cal != NULL) ? cal : &vcu_calib_default;
+    const int32_t rc = vcu_calib_check(use);
+    if (rc != VCU_OK) {
+        return rc; /* v->cal stays NULL: every later call is refused */
+    }
+    v->cal = use;
     v->energy_mode = (uint8_t)VCU_EM_EV;
+    vcu_safety_init(&v->safety);
+    return VCU_OK;
 }
 
 static uint16_t speed_from_motor_c01kmh(int16_t tm_spd_rpm)
@@ -28,8 +39,9 @@ static uint16_t abs_diff_u16(uint16_t a, uint16_t b)
 }
 
 /* SoC supervision: out-of-range values are rejected, jumps rejected until a new value
- * is confirmed by several consistent frames (a BMS recalibration). */
-static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults)
+ * is confirmed by several consistent frames (a BMS recalibration) or a charge event
+ * explains them. */
+static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint8_t charged, uint32_t *faults)
 {
     const vcu_calib_t *cal = v->cal;
     if ((in->valid & VCU_SRC_BMS) == 0u) {
@@ -39,7 +51,8 @@ static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults
         *faults |= VCU_F_SIGNAL_RANGE;
         return v->soc_accepted_c01pct;
     }
-    if ((v->soc_have == 0u) ||
+    /* A plug-in charge explains a step: the new value is taken at once. */
+    if ((v->soc_have == 0u) || (charged != 0u) ||
         (abs_diff_u16(in->soc_c01pct, v->soc_accepted_c01pct) <= cal->soc_jump_max_c01pct)) {
         v->soc_accepted_c01pct = in->soc_c01pct;
         v->soc_jump_run = 0u;
@@ -64,8 +77,9 @@ static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults
 }
 
 /* Vehicle speed: the wheel-speed signal, or the motor's when that is lost, out of
- * range or disagrees with the motor for too long. */
-static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults, uint8_t *implausible)
+ * range or disagrees with the motor for too long. An up/down counter debounces the
+ * disagreement both ways, so one agreeing sample does not clear it. */
+static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint32_t *faults)
 {
     const uint16_t from_motor = speed_from_motor_c01kmh(in->tm_spd_rpm);
     const uint8_t tm_ok = (uint8_t)((in->valid & VCU_SRC_TM) != 0u);
@@ -74,53 +88,65 @@ static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint16_t *faul
         *faults |= VCU_F_SIGNAL_RANGE;
         spd_ok = 0u;
     }
-    if ((spd_ok != 0u) && (tm_ok != 0u) &&
-        (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal->spd_plaus_c01kmh)) {
-        if (v->spd_implaus_run < UINT8_MAX) {
-            v->spd_implaus_run++;
+    if ((spd_ok != 0u) && (tm_ok != 0u)) {
+        if (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal->spd_plaus_c01kmh) {
+            v->spd_implaus_run =
+                (v->spd_implaus_run < UINT8_MAX) ? (uint8_t)(v->spd_implaus_run + 1u) : UINT8_MAX;
+        } else if (v->spd_implaus_run > 0u) {
+            v->spd_implaus_run--;
+        } else {
+            /* agreeing */
         }
-    } else {
-        v->spd_implaus_run = 0u;
     }
-    *implausible = (uint8_t)(v->spd_implaus_run >= v->cal->spd_plaus_steps);
-    if (*implausible != 0u) {
+    if (v->spd_implaus_run >= v->cal->spd_plaus_steps) {
+        v->spd_implaus = 1u;
+    } else if (v->spd_implaus_run == 0u) {
+        v->spd_implaus = 0u;
+    } else {
+        /* between the thresholds the verdict holds */
+    }
+    if (v->spd_implaus != 0u) {
         *faults |= VCU_F_SPEED_IMPLAUSIBLE;
     }
-    return ((spd_ok != 0u) && (*implausible == 0u)) ? in->veh_spd_c01kmh : from_motor;
+    return ((spd_ok != 0u) && (v->spd_implaus == 0u)) ? in->veh_spd_c01kmh : from_motor;
 }
 
-/* Pedals: clamped to 100 %; both pressed -> brake override until the accelerator is
- * released; pedal frame lost -> accelerator released, brake held at its last value. */
-static void supervise_pedals(vcu_t *v, const vcu_inputs_t *in, uint16_t *faults, uint16_t *acc, uint16_t *brk)
+/* Brake pedal: clamped to 100 %; pedal frame lost -> held at its last valid value.
+ * The accelerator comes from the safety layer (0 while drive is inhibited: pedal
+ * lost, out of range, both pedals, waiting for a release). */
+static uint16_t supervise_brake(vcu_t *v, const vcu_inputs_t *in, uint32_t *faults)
 {
-    const vcu_calib_t *cal = v->cal;
     if ((in->valid & VCU_SRC_PEDAL) == 0u) {
-        *acc = 0u;
-        *brk = v->brk_held_pml;
-        return;
+        return v->brk_held_pml;
     }
-    *acc = in->acc_pedal_pml;
-    *brk = in->brk_pedal_pml;
-    if ((*acc > PEDAL_MAX_PML) || (*brk > PEDAL_MAX_PML)) {
+    if ((in->acc_pedal_pml > PEDAL_MAX_PML) || (in->brk_pedal_pml > PEDAL_MAX_PML)) {
         *faults |= VCU_F_SIGNAL_RANGE;
-        *acc = (uint16_t)vcu_min_i32(*acc, PEDAL_MAX_PML);
-        *brk = (uint16_t)vcu_min_i32(*brk, PEDAL_MAX_PML);
     }
-    if ((*acc > cal->pedal_both_pml) && (*brk > cal->pedal_both_pml)) {
-        v->brake_override = 1u;
-    } else if (*acc <= cal->pedal_deadband_pml) {
-        v->brake_override = 0u;
-    }
-    if (v->brake_override != 0u) {
-        *faults |= VCU_F_PEDAL_BOTH;
-        *acc = 0u;
-    }
-    v->brk_held_pml = *brk;
+    v->brk_held_pml = (uint16_t)vcu_min_i32(in->brk_pedal_pml, PEDAL_MAX_PML);
+    return v->brk_held_pml;
 }
 
-static int32_t slew(int32_t prev, int32_t target, int32_t step)
+/* Demand filter: drive torque rises by at most the calibrated step from where it
+ * was (never from below 0); braking and any decrease act at once. */
+static int32_t demand_filter(int32_t prev, int32_t target, int32_t step)
 {
-    return prev + vcu_clamp_i32(target - prev, -step, step);
+    if (target <= 0) {
+        return target;
+    }
+    return vcu_min_i32(target, vcu_max_i32(prev, 0) + step);
+}
+
+/* A plug-in charge counts as a rising edge of a fresh pedal frame at standstill. */
+static uint8_t charge_edge(vcu_t *v, const vcu_inputs_t *in, uint16_t v_c01kmh)
+{
+    if ((in->valid & VCU_SRC_PEDAL) == 0u) {
+        return 0u;
+    }
+    const uint8_t now = (uint8_t)(in->charge_event != 0u);
+    const uint8_t edge =
+        (uint8_t)((now != 0u) && (v->charge_prev == 0u) && (v_c01kmh < v->cal->charge_spd_max_c01kmh));
+    v->charge_prev = now;
+    return edge;
 }
 
 static int32_t limit_or_zero(uint16_t valid, uint16_t src, uint16_t value)
@@ -128,16 +154,21 @@ static int32_t limit_or_zero(uint16_t valid, uint16_t src, uint16_t value)
     return ((valid & src) != 0u) ? (int32_t)value : 0;
 }
 
-void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
+int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
 {
+    if ((v == NULL) || (in == NULL) || (out == NULL)) {
+        return VCU_ERR_ARG;
+    }
+    if (v->cal == NULL) {
+        return VCU_ERR_STATE;
+    }
     const vcu_calib_t *cal = v->cal;
-    uint16_t faults = (uint16_t)(~in->valid & VCU_SRC_ALL);
-    uint16_t acc = 0u;
-    uint16_t brk = 0u;
-    uint8_t spd_implausible = 0u;
-    supervise_pedals(v, in, &faults, &acc, &brk);
-    const uint16_t soc = supervise_soc(v, in, &faults);
-    const uint16_t v_kmh = supervise_speed(v, in, &faults, &spd_implausible);
+    uint32_t faults = (uint32_t)(~(uint32_t)in->valid & VCU_SRC_ALL);
+    const uint16_t acc = vcu_safety_rx(&v->safety, cal, in, &faults);
+    const uint16_t brk = supervise_brake(v, in, &faults);
+    const uint16_t v_kmh = supervise_speed(v, in, &faults);
+    const uint8_t charge = charge_edge(v, in, v_kmh);
+    const uint16_t soc = supervise_soc(v, in, charge, &faults);
     const int32_t shaft_rpm = in->tm_spd_rpm;
 
     /* Without the drive motor or the battery the controller cannot account for power:
@@ -146,23 +177,27 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
                                    (v->soc_have == 0u));
     const uint8_t engine_allowed =
         (uint8_t)(((in->valid & (VCU_SRC_ENG | VCU_SRC_ISG)) == (VCU_SRC_ENG | VCU_SRC_ISG)) &&
-                  (spd_implausible == 0u) && (safe == 0u));
+                  (v->spd_implaus == 0u) && (safe == 0u));
 
     const int32_t td =
-        slew(v->td_prev_dNm, vcu_demand_dNm(acc, brk, shaft_rpm, cal), cal->td_slew_dNm_per_step);
+        demand_filter(v->td_prev_dNm, vcu_demand_dNm(acc, brk, shaft_rpm, cal), cal->td_slew_dNm_per_step);
     v->td_prev_dNm = td;
 
     vcu_split_t split = {0};
     if (safe != 0u) {
         faults |= VCU_F_SAFE_STOP;
         v->clutch_closed = 0u;
-        split.brk_fric_shaft_dNm = vcu_max_i32(-td, 0);
+        split.brk_fric_shaft_dNm = vcu_max_i32(vcu_neg_sat(td), 0);
         split.work_mode = (uint8_t)VCU_WM_SAFE;
     } else {
-        v->energy_mode = vcu_energy_next(v->energy_mode, soc, in->charge_event, cal);
+        v->energy_mode = vcu_energy_next(v->energy_mode, soc, charge, cal);
         v->clutch_closed = vcu_clutch_next(
             v->clutch_closed, (uint8_t)((engine_allowed != 0u) && (v->energy_mode != (uint8_t)VCU_EM_EV)),
             v_kmh, shaft_rpm, (uint8_t)(td < 0), cal);
+        /* The auxiliary load draws on the battery too: it lowers what the machines may
+         * draw and raises what they may charge. Limits lost: nothing either way. */
+        const uint8_t lim_ok = (uint8_t)((in->valid & VCU_SRC_BMS_LIM) != 0u);
+        const int32_t aux_W = (int32_t)cal->aux_pwr_hW * 100;
         const vcu_split_in_t s = {
             .energy_mode = v->energy_mode,
             .clutch_closed = v->clutch_closed,
@@ -170,18 +205,15 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
             .soc_c01pct = soc,
             .td_dNm = td,
             .shaft_rpm = shaft_rpm,
+            .eng_rpm = in->eng_spd_rpm,
             .v_c01kmh = v_kmh,
             .brk_pml = brk,
             .tm_mot_max_dNm = limit_or_zero(in->valid, VCU_SRC_TM_LIM, in->tm_trq_mot_max_dNm),
             .tm_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_TM_LIM, in->tm_trq_gen_max_dNm),
             .isg_mot_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_mot_max_dNm),
             .isg_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_gen_max_dNm),
-            .p_dis_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_dis_max_hW) * 100 -
-                           (int32_t)cal->aux_pwr_hW * 100,
-            /* The auxiliary load draws on the battery too: it lowers what the machines
-             * may draw and raises what they may charge, limits lost or not. */
-            .p_chg_max_W = limit_or_zero(in->valid, VCU_SRC_BMS_LIM, in->p_chg_max_hW) * 100 +
-                           (int32_t)cal->aux_pwr_hW * 100,
+            .p_dis_max_W = (lim_ok != 0u) ? vcu_max_i32((int32_t)in->p_dis_max_hW * 100 - aux_W, 0) : 0,
+            .p_chg_max_W = (lim_ok != 0u) ? ((int32_t)in->p_chg_max_hW * 100 + aux_W) : 0,
         };
         vcu_split(&s, cal, &split);
     }
@@ -200,7 +232,23 @@ void vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
     out->fault_flags = faults;
     out->soc_used_c01pct = soc;
     out->td_dNm = td;
+    /* Every command passes the safety layer; the strategy's clutch follows it. */
+    vcu_safety_tx(&v->safety, cal, in, out);
+    v->clutch_closed = out->clutch_closed;
     v->last_out = *out;
+    return VCU_OK;
+}
+
+uint32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n)
+{
+    if ((v == NULL) || (hits == NULL)) {
+        return 0u;
+    }
+    const uint32_t m = (n < VCU_SAFETY_RULES) ? n : VCU_SAFETY_RULES;
+    for (uint32_t i = 0u; i < m; i++) {
+        hits[i] = v->safety.hits[i];
+    }
+    return m;
 }
 
 uint32_t vcu_sizeof_ctx(void)

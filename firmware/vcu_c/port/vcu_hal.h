@@ -5,7 +5,7 @@
  *       hal_tick_wait();                               10 ms, absolute deadlines
  *       while (hal_can_recv(&f) > 0) vcu_rx_frame(&v, f.id, f.data, f.dlc);
  *       vcu_task_10ms(&v);
- *       while (vcu_tx_pop(&v, &f) != 0u) (void)hal_can_send(&f);
+ *       while (vcu_tx_pop(&v, &f) == 1) (void)hal_can_send(&f);
  *   }
  */
 #ifndef VCU_HAL_H

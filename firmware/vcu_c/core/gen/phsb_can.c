@@ -43,6 +43,7 @@ const phsb_msg_info_t phsb_msgs[PHSB_MSG_COUNT] = {
     {PHSB_BMS_STATUS_ID, PHSB_BMS_STATUS_DLC, 1u, PHSB_BMS_STATUS_CYCLE_MS},
     {PHSB_BMS_LIMITS_ID, PHSB_BMS_LIMITS_DLC, 1u, PHSB_BMS_LIMITS_CYCLE_MS},
     {PHSB_VCU_STATUS_ID, PHSB_VCU_STATUS_DLC, 0u, PHSB_VCU_STATUS_CYCLE_MS},
+    {PHSB_VCU_DIAG_ID, PHSB_VCU_DIAG_DLC, 0u, PHSB_VCU_DIAG_CYCLE_MS},
 };
 
 int32_t phsb_msg_find(uint32_t id)
@@ -310,9 +311,8 @@ void phsb_vcu_status_pack(uint8_t dst[8], const phsb_vcu_status_t *msg)
 {
     uint64_t w = 0u;
     w |= ((uint64_t)msg->soc_used_c01pct & 0xFFFFu) << 0u;
-    w |= ((uint64_t)msg->fault_flags & 0xFFFFu) << 16u;
-    w |= ((uint64_t)msg->rx_bad_frames & 0xFFFFu) << 32u;
-    w |= ((uint64_t)(uint16_t)msg->td_dNm & 0xFFFFu) << 48u;
+    w |= ((uint64_t)msg->fault_flags & 0xFFFFFFFFu) << 16u;
+    w |= ((uint64_t)(uint16_t)msg->td_Nm & 0xFFFFu) << 48u;
     store_le(dst, w);
 }
 
@@ -320,7 +320,25 @@ void phsb_vcu_status_unpack(phsb_vcu_status_t *msg, const uint8_t src[8])
 {
     const uint64_t w = load_le(src);
     msg->soc_used_c01pct = (uint16_t)field(w, 0u, 0xFFFFu);
-    msg->fault_flags = (uint16_t)field(w, 16u, 0xFFFFu);
-    msg->rx_bad_frames = (uint16_t)field(w, 32u, 0xFFFFu);
-    msg->td_dNm = (int16_t)sext(field(w, 48u, 0xFFFFu), 16u);
+    msg->fault_flags = (uint32_t)field(w, 16u, 0xFFFFFFFFu);
+    msg->td_Nm = (int16_t)sext(field(w, 48u, 0xFFFFu), 16u);
+}
+
+void phsb_vcu_diag_pack(uint8_t dst[8], const phsb_vcu_diag_t *msg)
+{
+    uint64_t w = 0u;
+    w |= ((uint64_t)msg->rx_unknown_frames & 0xFFFFu) << 0u;
+    w |= ((uint64_t)msg->rx_bad_length_frames & 0xFFFFu) << 16u;
+    w |= ((uint64_t)msg->rx_bad_e2e_frames & 0xFFFFu) << 32u;
+    w |= ((uint64_t)msg->safety_clamps & 0xFFFFu) << 48u;
+    store_le(dst, w);
+}
+
+void phsb_vcu_diag_unpack(phsb_vcu_diag_t *msg, const uint8_t src[8])
+{
+    const uint64_t w = load_le(src);
+    msg->rx_unknown_frames = (uint16_t)field(w, 0u, 0xFFFFu);
+    msg->rx_bad_length_frames = (uint16_t)field(w, 16u, 0xFFFFu);
+    msg->rx_bad_e2e_frames = (uint16_t)field(w, 32u, 0xFFFFu);
+    msg->safety_clamps = (uint16_t)field(w, 48u, 0xFFFFu);
 }

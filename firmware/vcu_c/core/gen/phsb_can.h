@@ -20,6 +20,7 @@ typedef enum {
     PHSB_MSG_BMS_STATUS,
     PHSB_MSG_BMS_LIMITS,
     PHSB_MSG_VCU_STATUS,
+    PHSB_MSG_VCU_DIAG,
     PHSB_MSG_COUNT
 } phsb_msg_index_t;
 
@@ -315,18 +316,36 @@ void phsb_bms_limits_unpack(phsb_bms_limits_t *msg, const uint8_t src[8]);
 #define PHSB_VCU_STATUS_SOC_USED_C01PCT_MIN 0u
 #define PHSB_VCU_STATUS_SOC_USED_C01PCT_MAX 10000u
 #define PHSB_VCU_STATUS_FAULT_FLAGS_MIN 0u
-#define PHSB_VCU_STATUS_FAULT_FLAGS_MAX 65535u
-#define PHSB_VCU_STATUS_RX_BAD_FRAMES_MIN 0u
-#define PHSB_VCU_STATUS_RX_BAD_FRAMES_MAX 65535u
-#define PHSB_VCU_STATUS_TD_DNM_MIN (-32768)
-#define PHSB_VCU_STATUS_TD_DNM_MAX 32767
+#define PHSB_VCU_STATUS_FAULT_FLAGS_MAX 4294967295u
+#define PHSB_VCU_STATUS_TD_NM_MIN (-32768)
+#define PHSB_VCU_STATUS_TD_NM_MAX 32767
 typedef struct {
     uint16_t soc_used_c01pct; /* x0.01 % */
-    uint16_t fault_flags; /* x1 */
-    uint16_t rx_bad_frames; /* x1 */
-    int16_t td_dNm; /* x0.1 Nm */
+    uint32_t fault_flags; /* x1 */
+    int16_t td_Nm; /* x1 Nm */
 } phsb_vcu_status_t;
 void phsb_vcu_status_pack(uint8_t dst[8], const phsb_vcu_status_t *msg);
 void phsb_vcu_status_unpack(phsb_vcu_status_t *msg, const uint8_t src[8]);
+
+/* VCU_Diag: 0x301, 8 bytes, every 100 ms, from VCU */
+#define PHSB_VCU_DIAG_ID 0x301u
+#define PHSB_VCU_DIAG_DLC 8u
+#define PHSB_VCU_DIAG_CYCLE_MS 100u
+#define PHSB_VCU_DIAG_RX_UNKNOWN_FRAMES_MIN 0u
+#define PHSB_VCU_DIAG_RX_UNKNOWN_FRAMES_MAX 65535u
+#define PHSB_VCU_DIAG_RX_BAD_LENGTH_FRAMES_MIN 0u
+#define PHSB_VCU_DIAG_RX_BAD_LENGTH_FRAMES_MAX 65535u
+#define PHSB_VCU_DIAG_RX_BAD_E2E_FRAMES_MIN 0u
+#define PHSB_VCU_DIAG_RX_BAD_E2E_FRAMES_MAX 65535u
+#define PHSB_VCU_DIAG_SAFETY_CLAMPS_MIN 0u
+#define PHSB_VCU_DIAG_SAFETY_CLAMPS_MAX 65535u
+typedef struct {
+    uint16_t rx_unknown_frames; /* x1 */
+    uint16_t rx_bad_length_frames; /* x1 */
+    uint16_t rx_bad_e2e_frames; /* x1 */
+    uint16_t safety_clamps; /* x1 */
+} phsb_vcu_diag_t;
+void phsb_vcu_diag_pack(uint8_t dst[8], const phsb_vcu_diag_t *msg);
+void phsb_vcu_diag_unpack(phsb_vcu_diag_t *msg, const uint8_t src[8]);
 
 #endif /* PHSB_CAN_H */

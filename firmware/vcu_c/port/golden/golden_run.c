@@ -2,8 +2,8 @@
  *
  * Input: records of VCU_GOLDEN_IN_BYTES, the fields of vcu_inputs_t in declaration
  * order, each as a little-endian 16-bit value (charge_event too). Output: per step
- * the fields of vcu_outputs_t, 16-bit little-endian except td_dNm (32-bit), then the
- * step's cycle count (32-bit). pyhil/golden.py writes and reads both.
+ * the fields of vcu_outputs_t, 16-bit little-endian except fault_flags and td_dNm
+ * (32-bit), then the step's cycle count (32-bit). pyhil/golden.py writes and reads both.
  */
 #include "golden_run.h"
 
@@ -12,9 +12,9 @@
 #include "golden_io.h"
 #include "vcu_core.h"
 
-#define IN_FIELDS            14u
+#define IN_FIELDS            17u
 #define VCU_GOLDEN_IN_BYTES  (IN_FIELDS * 2u)
-#define VCU_GOLDEN_OUT_BYTES 32u
+#define VCU_GOLDEN_OUT_BYTES 34u
 #define BLOCK                64u
 
 static uint16_t get_u16(const uint8_t *p)
@@ -51,6 +51,9 @@ static void decode_inputs(const uint8_t *p, vcu_inputs_t *in)
     in->soc_c01pct = get_u16(p + 22);
     in->p_dis_max_hW = get_u16(p + 24);
     in->p_chg_max_hW = get_u16(p + 26);
+    in->tm_trq_act_dNm = (int16_t)get_u16(p + 28);
+    in->isg_trq_act_dNm = (int16_t)get_u16(p + 30);
+    in->eng_trq_act_dNm = (int16_t)get_u16(p + 32);
 }
 
 static void encode_outputs(const vcu_outputs_t *o, uint32_t cycles, uint8_t *p)
@@ -65,7 +68,7 @@ static void encode_outputs(const vcu_outputs_t *o, uint32_t cycles, uint8_t *p)
     p = put_u16(p, o->energy_mode);
     p = put_u16(p, o->work_mode);
     p = put_u16(p, o->series_sub);
-    p = put_u16(p, o->fault_flags);
+    p = put_u32(p, o->fault_flags);
     p = put_u16(p, o->soc_used_c01pct);
     p = put_u32(p, (uint32_t)o->td_dNm);
     (void)put_u32(p, cycles);
@@ -81,7 +84,11 @@ int32_t golden_run(const char *in_path, const char *out_path)
         golden_log("golden: cannot open the vector files\n");
         return 1;
     }
-    vcu_init(&vcu, NULL);
+    if (vcu_init(&vcu, NULL) != VCU_OK) {
+        golden_log("golden: the calibration is rejected\n");
+        golden_close();
+        return 1;
+    }
     for (;;) {
         const uint32_t got = golden_read(in_buf, (uint32_t)sizeof in_buf);
         const uint32_t n = got / VCU_GOLDEN_IN_BYTES;
@@ -90,7 +97,7 @@ int32_t golden_run(const char *in_path, const char *out_path)
             vcu_outputs_t out;
             decode_inputs(&in_buf[k * VCU_GOLDEN_IN_BYTES], &in);
             const uint32_t c0 = golden_cycles();
-            vcu_step(&vcu, &in, &out);
+            (void)vcu_step(&vcu, &in, &out); /* arguments are valid: cannot fail */
             const uint32_t c1 = golden_cycles();
             encode_outputs(&out, (c0 - c1) & 0x00FFFFFFu, &out_buf[k * VCU_GOLDEN_OUT_BYTES]);
         }

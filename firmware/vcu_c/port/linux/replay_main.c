@@ -3,7 +3,8 @@
  * Input: CSV on stdin or a file, header
  *   valid,acc_pedal_pml,brk_pedal_pml,charge_event,veh_spd_c01kmh,tm_spd_rpm,
  *   eng_spd_rpm,tm_trq_mot_max_dNm,tm_trq_gen_max_dNm,isg_trq_mot_max_dNm,
- *   isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW
+ *   isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW,tm_trq_act_dNm,
+ *   isg_trq_act_dNm,eng_trq_act_dNm
  * one 10 ms step per row. Output: one CSV row of commands per step on stdout.
  * The same vectors run on any port (host, emulated MCU) must give the same rows.
  * Exit codes: 0 ok, 1 bad input file, 2 bad usage.
@@ -15,11 +16,12 @@
 
 #include "vcu_core.h"
 
-#define N_FIELDS 14
+#define N_FIELDS 17
 
 static const char *const header = "valid,acc_pedal_pml,brk_pedal_pml,charge_event,veh_spd_c01kmh,tm_spd_rpm,"
                                   "eng_spd_rpm,tm_trq_mot_max_dNm,tm_trq_gen_max_dNm,isg_trq_mot_max_dNm,"
-                                  "isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW";
+                                  "isg_trq_gen_max_dNm,soc_c01pct,p_dis_max_hW,p_chg_max_hW,tm_trq_act_dNm,"
+                                  "isg_trq_act_dNm,eng_trq_act_dNm";
 
 static int parse_row(char *line, long vals[N_FIELDS])
 {
@@ -52,9 +54,11 @@ static int in_range(long x, long lo, long hi)
 
 static int to_inputs(const long f[N_FIELDS], vcu_inputs_t *in)
 {
-    static const long lo[N_FIELDS] = {0, 0, 0, 0, 0, INT16_MIN, INT16_MIN, 0, 0, 0, 0, 0, 0, 0};
-    static const long hi[N_FIELDS] = {0xFFFF, 0xFFFF, 0xFFFF, 1,      0xFFFF, INT16_MAX, INT16_MAX,
-                                      0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF, 0xFFFF,    0xFFFF};
+    static const long lo[N_FIELDS] = {0, 0, 0, 0, 0, INT16_MIN, INT16_MIN, 0,        0,
+                                      0, 0, 0, 0, 0, INT16_MIN, INT16_MIN, INT16_MIN};
+    static const long hi[N_FIELDS] = {0xFFFF,    0xFFFF, 0xFFFF,    1,         0xFFFF,   INT16_MAX,
+                                      INT16_MAX, 0xFFFF, 0xFFFF,    0xFFFF,    0xFFFF,   0xFFFF,
+                                      0xFFFF,    0xFFFF, INT16_MAX, INT16_MAX, INT16_MAX};
     for (int i = 0; i < N_FIELDS; i++) {
         if (!in_range(f[i], lo[i], hi[i])) {
             return -1;
@@ -74,6 +78,9 @@ static int to_inputs(const long f[N_FIELDS], vcu_inputs_t *in)
     in->soc_c01pct = (uint16_t)f[11];
     in->p_dis_max_hW = (uint16_t)f[12];
     in->p_chg_max_hW = (uint16_t)f[13];
+    in->tm_trq_act_dNm = (int16_t)f[14];
+    in->isg_trq_act_dNm = (int16_t)f[15];
+    in->eng_trq_act_dNm = (int16_t)f[16];
     return 0;
 }
 
@@ -97,7 +104,10 @@ int main(int argc, char **argv)
         return 1;
     }
     static vcu_t vcu;
-    vcu_init(&vcu, NULL);
+    if (vcu_init(&vcu, NULL) != VCU_OK) {
+        fprintf(stderr, "vcu_replay: calibration rejected: %s\n", vcu_calib_problem(&vcu_calib_default));
+        return 1;
+    }
     printf("step,tm_trq_dNm,isg_trq_dNm,eng_trq_dNm,eng_spd_req_rpm,brk_fric_daNm,eng_on,"
            "clutch_closed,energy_mode,work_mode,series_sub,fault_flags,soc_used_c01pct,td_dNm\n");
     unsigned long lineno = 1u;
@@ -111,10 +121,10 @@ int main(int argc, char **argv)
             return 1;
         }
         vcu_outputs_t o;
-        vcu_step(&vcu, &in, &o);
-        printf("%lu,%d,%d,%d,%u,%u,%u,%u,%u,%u,%u,%u,%u,%ld\n", step, o.tm_trq_dNm, o.isg_trq_dNm,
+        (void)vcu_step(&vcu, &in, &o); /* arguments are valid: cannot fail */
+        printf("%lu,%d,%d,%d,%u,%u,%u,%u,%u,%u,%u,%lu,%u,%ld\n", step, o.tm_trq_dNm, o.isg_trq_dNm,
                o.eng_trq_dNm, o.eng_spd_req_rpm, o.brk_fric_daNm, o.eng_on, o.clutch_closed, o.energy_mode,
-               o.work_mode, o.series_sub, o.fault_flags, o.soc_used_c01pct, (long)o.td_dNm);
+               o.work_mode, o.series_sub, (unsigned long)o.fault_flags, o.soc_used_c01pct, (long)o.td_dNm);
         step++;
     }
     return 0;

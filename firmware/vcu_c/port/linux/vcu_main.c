@@ -12,7 +12,7 @@
  * open), prints why it stopped with its statistics, and exits 0.
  *
  * Exit codes: 0 stopped by a signal, 2 bad option, 3 interface missing or down,
- * 4 socket error.
+ * 4 socket error, 5 calibration rejected.
  */
 #define _GNU_SOURCE
 #include <sched.h>
@@ -28,6 +28,7 @@
 #define EXIT_USAGE  2
 #define EXIT_IFACE  3
 #define EXIT_SOCKET 4
+#define EXIT_CALIB  5
 
 static volatile sig_atomic_t stop_signal;
 static vcu_t vcu;
@@ -42,7 +43,7 @@ static void usage(FILE *fp)
     fputs("usage: vcu --iface IFACE --clock realtime|lockstep [--quiet]\n"
           "  IFACE: a SocketCAN interface (vcan0, can0, ...)\n"
           "exit codes: 0 stopped by SIGINT/SIGTERM, 2 bad option, 3 interface missing or down,"
-          " 4 socket error\n",
+          " 4 socket error, 5 calibration rejected\n",
           fp);
 }
 
@@ -67,10 +68,10 @@ static unsigned long run(void)
             break;
         }
         while (hal_can_recv(&f) > 0) {
-            vcu_rx_frame(&vcu, f.id, f.data, f.dlc);
+            (void)vcu_rx_frame(&vcu, f.id, f.data, f.dlc); /* rejections are counted */
         }
-        vcu_task_10ms(&vcu);
-        while (vcu_tx_pop(&vcu, &f) != 0u) {
+        (void)vcu_task_10ms(&vcu); /* initialised: cannot fail */
+        while (vcu_tx_pop(&vcu, &f) == 1) {
             (void)hal_can_send(&f);
         }
         steps++;
@@ -120,7 +121,12 @@ int main(int argc, char **argv)
     if (hal_can_init(ids, vcu_rx_ids(ids, PHSB_MSG_COUNT)) != 0) {
         return EXIT_SOCKET;
     }
-    vcu_init(&vcu, hal_calib_load());
+    const vcu_calib_t *cal = hal_calib_load();
+    if (vcu_init(&vcu, cal) != VCU_OK) {
+        fprintf(stderr, "vcu: calibration rejected (%s); not starting\n",
+                vcu_calib_problem((cal != NULL) ? cal : &vcu_calib_default));
+        return EXIT_CALIB;
+    }
     int rt_prio = 0;
     if (lockstep == 0) {
         /* Real-time scheduling and locked memory where allowed (root or CAP_SYS_NICE);
