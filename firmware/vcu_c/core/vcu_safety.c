@@ -125,7 +125,7 @@ static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t a
     return (uint8_t)(*run >= cal->trq_mon_steps);
 }
 
-static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in)
+static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in, uint8_t released)
 {
     const uint8_t tm =
         trq_monitor(&s->trq_mon_run[0], s->tm_hist_dNm, in->tm_trq_act_dNm, has(in, VCU_SRC_TM), cal);
@@ -137,7 +137,7 @@ static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_i
         (uint8_t)((s->trq_mon_run[0] == 0u) && (s->trq_mon_run[1] == 0u) && (s->trq_mon_run[2] == 0u));
     if ((tm | isg | eng) != 0u) {
         s->trq_fault = 1u;
-    } else if ((quiet != 0u) && (s->release_wait == 0u)) {
+    } else if ((quiet != 0u) && (released != 0u)) {
         s->trq_fault = 0u; /* cleared only once the actuals agree and the driver released */
     } else {
         /* latched */
@@ -368,7 +368,7 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
     const vcu_outputs_t proposed = *cmd;
     const uint8_t pedal_ok = has(in, VCU_SRC_PEDAL);
     const uint8_t released = (uint8_t)((pedal_ok != 0u) && (in->acc_pedal_pml <= cal->pedal_deadband_pml));
-    monitor_torques(s, cal, in);
+    monitor_torques(s, cal, in, released);
     monitor_engine_speed(s, cal, in, released);
     vcu_outputs_t before = *cmd;
 

@@ -1,0 +1,385 @@
+"""The safety layer's rules (docs/safety.md), one or more tests each, through the frame
+level as a bench sees the controller, and the defects the outside review found: each of
+these failed before the fix."""
+
+from __future__ import annotations
+
+import ctypes as C
+
+import pytest
+from bench import VEH, Bench
+
+from pyhil.binding import (
+    SAFETY_RULES,
+    VCU_ERR_ARG,
+    VCU_ERR_CALIB,
+    VCU_ERR_STATE,
+    BindingError,
+    EnergyMode,
+    Fault,
+    Inputs,
+    RawCalib,
+    RawInputs,
+    RawOutputs,
+    Vcu,
+    WorkMode,
+)
+from pyhil.frames import FrameCodec
+
+BRK_MAX_NM = 6700.0  # brk_trq_max_Nm: shaft-equivalent brake torque at full pedal
+FINAL_DRIVE = 5.33
+
+
+def drive_torque(o: dict) -> float:
+    """Torque towards the wheels in the commands (Nm): motor, plus the engine shaft when clutched."""
+    t = o["tm_trq_req_dNm"]
+    if o["clutch_req"]:
+        t += o["eng_trq_req_dNm"] + o["isg_trq_req_dNm"]
+    return t
+
+
+# R1, R2: brake priority; friction at once.
+
+
+def test_full_throttle_to_full_brake_cuts_drive_torque_and_brakes_in_the_same_task(lib):
+    b = Bench(lib, soc=50.0, v=20.0, acc=100.0)
+    o = b.step(50)
+    assert o["tm_trq_req_dNm"] > 1000, "full throttle at 20 km/h drives hard"
+    b.set(acc=0.0, brk=100.0)
+    o = b.step(1)
+    assert drive_torque(o) <= 0, "no positive drive torque in the task that sees the brake"
+    regen_Nm = max(-o["tm_trq_req_dNm"], 0.0)
+    assert o["brk_fric_req_daNm"] * 1.0 >= (BRK_MAX_NM - regen_Nm) * FINAL_DRIVE - 10.0, (
+        "friction gives the full pedal demand at once (no ramp)")
+
+
+def test_both_pedals_means_brake(lib):
+    b = Bench(lib, soc=50.0, v=30.0, acc=60.0)
+    b.step(40)
+    b.set(brk=20.0)  # accelerator still at 60 %
+    o = b.step(1)
+    assert o["faults"] & Fault.PEDAL_BOTH and drive_torque(o) <= 0
+    assert o["brk_fric_req_daNm"] + max(-o["tm_trq_req_dNm"], 0) * FINAL_DRIVE >= 0.2 * BRK_MAX_NM * FINAL_DRIVE - 20
+    b.set(brk=0.0)
+    o = b.step(20)
+    assert drive_torque(o) <= 0, "override holds until the accelerator is released"
+    b.set(acc=0.0)
+    b.step(1)
+    b.set(acc=60.0)
+    o = b.step(1)
+    assert not o["faults"] & Fault.PEDAL_BOTH and 0 < o["tm_trq_req_dNm"] <= 1000
+
+
+def test_pedal_loss_while_braking_keeps_braking(lib):
+    b = Bench(lib, soc=50.0, v=30.0, acc=0.0, brk=40.0)
+    o = b.step(20)
+    b.drop.add("DRV_Pedal")
+    o = b.step(10)
+    assert o["faults"] & Fault.PEDAL_LOST and drive_torque(o) <= 0
+    assert o["brk_fric_req_daNm"] > 0, "the held brake value keeps braking"
+
+
+# R3: direction.
+
+
+def test_rolling_back_with_the_brake_gives_no_reverse_regen(lib):
+    """Rolling back at 10 km/h with 30 % brake in CD: the old core commanded -1200 Nm,
+    which drives the bus backwards. Braking goes to the friction brakes."""
+    b = Bench(lib, soc=50.0, v=10.0, acc=0.0, brk=30.0)
+    b.override["TMC_Status"] = {"tm_spd_rpm": -round(VEH.shaft_rpm_from_kmh(10.0))}
+    o = b.step(30)
+    assert o["energy_mode"] == EnergyMode.CD
+    assert o["tm_trq_req_dNm"] >= 0, "no negative torque while rolling backwards"
+    assert o["brk_fric_req_daNm"] >= 0.3 * BRK_MAX_NM * FINAL_DRIVE - 10, "friction takes the whole demand"
+    assert o["faults"] & Fault.SAFETY_CLAMP
+
+
+def test_regen_forward_still_works(lib):
+    b = Bench(lib, soc=50.0, v=30.0, acc=0.0, brk=20.0)
+    o = b.step(30)
+    assert o["tm_trq_req_dNm"] < 0 and o["work_mode"] == WorkMode.REGEN_LOW
+
+
+# R4: engine speed, clutch, the ECU cross-check.
+
+
+def test_no_engine_torque_until_the_ecu_confirms_its_speed(lib):
+    b = Bench(lib, soc=50.0, v=50.0, acc=30.0)
+    b.override["ECU_Status"] = {"eng_spd_rpm": 0.0}  # the ECU says the engine stands
+    o = b.step(30)
+    assert o["eng_trq_req_dNm"] == 0, "no fuel into an engine that is not turning"
+    assert o["tm_trq_req_dNm"] > 0, "the motor drives instead"
+
+
+def test_engine_speed_disagreeing_with_the_shaft_opens_the_clutch(lib):
+    b = Bench(lib, soc=50.0, v=50.0, acc=30.0)
+    o = b.step(40)
+    assert o["clutch_req"] == 1 and o["eng_trq_req_dNm"] > 0
+    b.override["ECU_Status"] = {"eng_spd_rpm": 2500.0}  # shaft at 1524 rpm
+    o = b.step(9)
+    assert not o["faults"] & Fault.ENG_SPEED_IMPLAUSIBLE, "debounced over 100 ms"
+    o = b.step(2)
+    assert o["faults"] & Fault.ENG_SPEED_IMPLAUSIBLE
+    assert o["clutch_req"] == 0 and o["eng_trq_req_dNm"] == 0 and o["eng_on_req"] == 0
+
+
+def test_clutch_never_closes_below_the_engine_minimum_speed(lib):
+    """Wheel speed says 45 km/h (clutch-on threshold passed) but the shaft turns at
+    900 rpm (29.5 km/h, below the engine's 1200): speed plausibility aside, the safety
+    layer keeps the clutch open."""
+    b = Bench(lib, soc=50.0, v=30.0, acc=20.0)
+    assert b.step(5)["clutch_req"] == 0
+    b.set(v=45.0)
+    b.override["TMC_Status"] = {"tm_spd_rpm": 900.0}
+    seen = [b.step(1) for _ in range(8)]  # within the speed-plausibility debounce
+    assert all(o["clutch_req"] == 0 for o in seen)
+
+
+# R5: accelerator faults and recovery by the driver.
+
+
+def test_no_drive_torque_after_init_until_the_accelerator_is_released(lib):
+    """A reset mid-drive with the pedal down: no torque until a release."""
+    b = Bench(lib, soc=50.0, v=30.0, acc=50.0)
+    assert b.step(30)["tm_trq_req_dNm"] > 0
+    b.vcu.reset()
+    o = b.step(50)
+    assert o["tm_trq_req_dNm"] <= 0 and o["faults"] & Fault.DRIVER_RELEASE
+    b.set(acc=0.0)
+    b.step(1)
+    b.set(acc=50.0)
+    o = b.step(1)
+    assert 0 < o["tm_trq_req_dNm"] <= 1000, "restarts from 0 at the demand rate"
+
+
+def test_leaving_safe_stop_needs_a_release_and_restarts_from_zero(lib):
+    """The old core kept ramping inside safe stop: the first healthy step jumped from 0
+    to 1338 Nm in 10 ms."""
+    b = Bench(lib, soc=50.0, v=20.0, acc=100.0)
+    b.step(50)
+    b.set(tm_fault=1)
+    o = b.step(30)
+    assert o["work_mode"] == WorkMode.SAFE and o["tm_trq_req_dNm"] == 0
+    b.set(tm_fault=0)
+    o = b.step(30)
+    assert o["tm_trq_req_dNm"] == 0, "healthy again, but the accelerator is still down"
+    assert o["faults"] & Fault.DRIVER_RELEASE
+    b.set(acc=0.0)
+    b.step(1)
+    b.set(acc=100.0)
+    torques = [b.step(1)["tm_trq_req_dNm"] for _ in range(20)]
+    steps = [b - a for a, b in zip([0, *torques], torques, strict=False)]
+    assert max(steps) <= 1000, "no jump: the demand ramps from 0"
+
+
+def test_a_toggling_motor_fault_does_not_make_torque_chatter(lib):
+    b = Bench(lib, soc=50.0, v=20.0, acc=60.0)
+    b.step(50)
+    torques = []
+    for k in range(60):
+        b.set(tm_fault=(k + 1) % 2)
+        torques.append(b.step(1)["tm_trq_req_dNm"])
+    assert max(torques) == 0, "every fault latches until the driver releases the pedal"
+
+
+# R6, R7: limits.
+
+
+def test_bms_limits_lost_means_no_charging_either(lib):
+    b = Bench(lib, soc=50.0, v=40.0, acc=0.0, brk=20.0)
+    b.step(30)
+    b.drop.add("BMS_Limits")
+    o = b.step(10)
+    assert o["faults"] & Fault.BMS_LIM_LOST
+    n = VEH.shaft_rpm_from_kmh(40.0)
+    regen_kW = -o["tm_trq_req_dNm"] * n * 3.14159 / 30 / 1e3 * 0.9
+    assert regen_kW <= 0.5 + 0.03 * abs(regen_kW), "regeneration into a battery whose limits are unknown"
+    assert o["brk_fric_req_daNm"] >= 0.2 * BRK_MAX_NM * FINAL_DRIVE - 20 - max(-o["tm_trq_req_dNm"], 0) * FINAL_DRIVE
+
+
+def test_motor_torque_within_the_reported_limits(lib):
+    b = Bench(lib, soc=50.0, v=20.0, acc=100.0)
+    b.step(40)
+    b.override["TMC_Limits"] = {"tm_trq_mot_max_dNm": 300.0, "tm_trq_gen_max_dNm": 200.0}
+    o = b.step(4)
+    assert o["tm_trq_req_dNm"] <= 300.0
+    b.set(acc=0.0, brk=30.0)
+    o = b.step(2)
+    assert o["tm_trq_req_dNm"] >= -200.0
+
+
+# R8 and torque monitoring.
+
+
+def test_drive_torque_rate_is_limited_but_braking_is_not(lib):
+    b = Bench(lib, soc=50.0, v=20.0, acc=0.0)
+    b.step(5)
+    b.set(acc=100.0)
+    torques = [drive_torque(b.step(1)) for _ in range(10)]
+    assert all(b - a <= 1500.0 + 1e-6 for a, b in zip([0, *torques], torques, strict=False))
+
+
+def test_torque_monitoring_detects_a_motor_that_does_not_follow(lib):
+    b = Bench(lib, soc=50.0, v=20.0, acc=40.0)
+    b.step(40)
+    b.override["TMC_Status"] = {"tm_trq_act_dNm": 1500.0}  # 1500 Nm whatever is asked
+    o = b.step(9)
+    assert not o["faults"] & Fault.TORQUE_MON
+    o = b.step(2)
+    assert o["faults"] & Fault.TORQUE_MON and o["work_mode"] == WorkMode.SAFE
+    del b.override["TMC_Status"]
+    o = b.step(30)
+    assert o["tm_trq_req_dNm"] == 0 and o["faults"] & Fault.TORQUE_MON, "latched until the driver releases"
+    b.set(acc=0.0)
+    b.step(2)
+    b.set(acc=40.0)
+    o = b.step(5)
+    assert not o["faults"] & Fault.TORQUE_MON and o["tm_trq_req_dNm"] > 0
+
+
+def test_the_safety_layer_is_quiet_in_normal_driving(lib):
+    """A drive through CD at moderate demand changes nothing the strategy asked."""
+    b = Bench(lib, soc=50.0, v=0.0, acc=0.0)
+    b.step(2)
+    for k in range(400):
+        v = min(60.0, 0.2 * k)
+        b.set(v=v, acc=30.0 if k < 300 else 0.0, brk=0.0 if k < 300 else 10.0)
+        b.step(1)
+    hits = b.vcu.safety_hits()
+    assert set(hits) == set(SAFETY_RULES)
+    assert hits["brake_priority"] == hits["direction"] == hits["limits"] == hits["battery"] == 0, hits
+
+
+# Defects of section 2.
+
+
+@pytest.mark.parametrize(("field", "value"), [("eta_elec_pct", 0), ("eng_spd_min_rpm", 0), ("eng_spd_min_rpm", -5),
+                                              ("soc_cs_c01pct", 7000), ("regen_v_full_c01kmh", 100),
+                                              ("td_slew_dNm_per_step", 0), ("rx_timeout_cycles", 0),
+                                              ("e2e_max_counter_step", 15)])
+def test_a_bad_calibration_is_rejected_without_starting(lib, field, value):
+    cal = Vcu.default_calib(lib)
+    setattr(cal, field, value)
+    with pytest.raises(BindingError, match="calibration rejected"):
+        Vcu(lib, calib=cal)
+    assert lib.vcu_calib_check(C.byref(cal)) == VCU_ERR_CALIB
+    assert lib.vcu_calib_problem(C.byref(cal)).decode(), "names the broken rule"
+    ctx = C.create_string_buffer(lib.vcu_sizeof_ctx())
+    assert lib.vcu_init(ctx, C.byref(cal)) == VCU_ERR_CALIB
+    raw_in, raw_out = RawInputs(), RawOutputs()
+    assert lib.vcu_step(ctx, C.byref(raw_in), C.byref(raw_out)) == VCU_ERR_STATE, "a refused context runs nothing"
+    assert lib.vcu_task_10ms(ctx) == VCU_ERR_STATE
+
+
+def test_default_calibration_passes_its_check(lib):
+    cal = Vcu.default_calib(lib)
+    assert lib.vcu_calib_check(C.byref(cal)) == 0 and lib.vcu_calib_problem(C.byref(cal)) == b""
+
+
+def test_public_functions_check_their_arguments(lib):
+    ctx = C.create_string_buffer(lib.vcu_sizeof_ctx())
+    assert lib.vcu_init(None, None) == VCU_ERR_ARG
+    assert lib.vcu_init(ctx, None) == 0
+    assert lib.vcu_step(ctx, None, None) == VCU_ERR_ARG
+    assert lib.vcu_rx_frame(None, 0x110, b"\0" * 5, 5) == VCU_ERR_ARG
+    assert lib.vcu_task_10ms(None) == VCU_ERR_ARG
+    assert lib.vcu_tx_pop(ctx, None) == VCU_ERR_ARG
+    assert lib.vcu_calib_check(None) == VCU_ERR_ARG
+    assert lib.vcu_tick_missed(None, 1) == VCU_ERR_ARG
+
+
+def test_alive_counter_resynchronises_after_a_timeout(lib):
+    """A sender's counter moves on while its frames are lost; the first frame after the
+    timeout must be accepted (it was rejected, so recovery took one more frame)."""
+    b = Bench(lib)
+    b.step(20)
+    b.drop.add("TMC_Status")
+    o = b.step(8)
+    assert o["faults"] & Fault.TM_LOST
+    b.drop.discard("TMC_Status")
+    before = b.vcu.rx_stats()["bad_e2e"]
+    b.step(1)
+    assert b.vcu.rx_stats()["bad_e2e"] == before, "the first frame after the loss is accepted"
+    assert not b.vcu.last_outputs().fault_flags & Fault.TM_LOST
+
+
+def test_charge_event_needs_a_fresh_rising_edge_at_standstill(lib):
+    b = Bench(lib, soc=50.0, v=30.0, acc=10.0)
+    b.step(10)
+    b.override["DRV_Pedal"] = {"charge_event": 1}
+    o = b.step(5)
+    assert o["energy_mode"] == EnergyMode.CD, "no charge at 30 km/h"
+    b.set(v=0.0, acc=0.0, soc=90.0)
+    o = b.step(30)
+    assert o["energy_mode"] == EnergyMode.CD, "a level held since moving is not an edge"
+    b.override["DRV_Pedal"] = {"charge_event": 0}
+    b.step(1)
+    b.drop.add("DRV_Pedal")
+    b.override["DRV_Pedal"] = {"charge_event": 1}
+    o = b.step(10)
+    assert o["energy_mode"] == EnergyMode.CD, "nothing from a stale pedal frame"
+    b.drop.discard("DRV_Pedal")
+    o = b.step(1)
+    assert o["energy_mode"] == EnergyMode.EV, "a fresh rising edge at standstill: EV again at 90 %"
+
+
+def test_speed_plausibility_is_not_cleared_by_one_agreeing_sample(lib):
+    b = Bench(lib, soc=50.0, v=50.0, acc=20.0)
+    b.step(10)
+    for _k in range(12):  # 2 disagreeing samples, 1 agreeing, over and over
+        for bad in (True, True, False):
+            if bad:
+                b.override["CHS_Speed"] = {"veh_spd_c01kmh": 80.0}
+            else:
+                b.override.pop("CHS_Speed", None)
+            o = b.step(1)
+    assert o["faults"] & Fault.SPEED_IMPLAUSIBLE, "mostly disagreeing: implausible"
+
+
+def test_status_frame_carries_the_whole_demand_and_all_flags(lib):
+    codec = FrameCodec()
+    b = Bench(lib, soc=50.0, v=30.0, acc=0.0, brk=100.0)
+    status = {}
+    for _ in range(20):
+        status.update(b.step(1))
+    assert status["td_Nm"] == pytest.approx(-6700, abs=1), "the demand field holds -6700 Nm"
+    assert "rx_unknown_frames" in status and "safety_clamps" in status
+    b.vcu.reset()
+    for _ in range(10):
+        for fid, data in b.vcu.task_10ms():
+            if fid == 0x300:
+                flags = int(codec.decode(fid, data)["fault_flags"])
+                assert flags & Fault.DRIVER_RELEASE, "bits above 15 reach the bus"
+
+
+def test_missed_ticks_age_the_timeouts(lib):
+    b = Bench(lib)
+    b.step(20)
+    assert b.vcu.tick_missed(5) == 0
+    b.vcu.task_10ms()  # no frames in between: 60 ms without TMC_Status
+    assert b.vcu.last_outputs().fault_flags & Fault.TM_LOST
+
+
+def test_signal_level_inputs_at_extremes_stay_within_limits(vcu):
+    """Negative speeds, full pedals, both limits at their extremes: commands in range."""
+    for tm_rpm in (-3000.0, -40.0, 0.0, 40.0, 3000.0):
+        for acc, brk in ((100.0, 0.0), (0.0, 100.0), (100.0, 100.0)):
+            o = vcu.step(Inputs(soc_pct=40.0, veh_spd_kmh=abs(tm_rpm) / 30.47, tm_spd_rpm=tm_rpm,
+                                acc_pedal_pct=acc, brk_pedal_pct=brk))
+            if brk > 0:
+                assert o.tm_trq_Nm <= 0 and (not o.clutch_closed or o.eng_trq_Nm == 0)
+            if o.tm_trq_Nm < 0:
+                assert tm_rpm > 30
+            assert not (o.clutch_closed and tm_rpm < 500)
+
+
+def test_rx_frame_reports_rejections(lib):
+    v = Vcu(lib)
+    assert lib.vcu_rx_frame(v._ctx, 0x7FF, b"\0" * 8, 8) == -4
+    assert lib.vcu_rx_frame(v._ctx, 0x110, b"\0" * 2, 2) == -4
+    fid, data = FrameCodec().encode("DRV_Pedal", {})
+    assert lib.vcu_rx_frame(v._ctx, fid, data, len(data)) == 0
+
+
+def test_raw_calib_mirror_matches(lib):
+    assert C.sizeof(RawCalib) == lib.vcu_sizeof_calib()
