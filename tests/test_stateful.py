@@ -37,6 +37,7 @@ class Drive(RuleBasedStateMachine):
         self.prev: Outputs | None = None
         self.out: Outputs | None = None
         self.charge_now = False
+        self.wait_release = True  # after init, a reset or a safe stop: until the driver lifts
 
     @initialize(soc=st.floats(0, 100), v=st.floats(0, 80))
     def start(self, soc: float, v: float) -> None:
@@ -47,8 +48,17 @@ class Drive(RuleBasedStateMachine):
         for _ in range(n):
             self.prev = self.out
             self.history.append(self.inp)
+            i = self.inp
+            pedal_ok = bool(i.valid & Src.PEDAL)
+            released = pedal_ok and round(i.acc_pedal_pct * 10) <= 5  # the deadband, in pml as sent
             self.out = self.vcu.step(self.inp)
             self.outs.append(self.out)
+            cut = (not (i.valid & Src.TM) or not (i.valid & Src.BMS) or not (i.valid & Src.TM_LIM)
+                   or not (i.valid & Src.BMS_LIM) or not pedal_ok or self.out.work_mode == WorkMode.SAFE)
+            if cut:
+                self.wait_release = True
+            elif released:
+                self.wait_release = False
             self.check_step()
             self.inp = replace(self.inp, charge_event=False)
 
@@ -81,6 +91,22 @@ class Drive(RuleBasedStateMachine):
         self.inp = replace(self.inp, soc_pct=soc, charge_event=True)
         self.step()
 
+    @rule(v=st.floats(0.5, 20), brk=st.floats(0, 100), n=st.integers(1, 20))
+    def roll_back(self, v: float, brk: float, n: int) -> None:
+        """Rolling backwards (negative shaft speed; the wheel sensor gives the magnitude)."""
+        self.inp = replace(self.inp, veh_spd_kmh=v, tm_spd_rpm=-AREA.rpm(v), acc_pedal_pct=0.0, brk_pedal_pct=brk)
+        self.step(n)
+
+    @rule()
+    def reset(self) -> None:
+        """A controller reset mid-drive (watchdog, brown-out): vcu_init."""
+        self.vcu.reset()
+        self.history.append(None)
+        self.outs.append(None)
+        self.prev = self.out = None
+        self.wait_release = True
+        self.step()
+
     @rule(mask=st.integers(0, SRC_ALL), n=st.integers(1, 5))
     def sources(self, mask: int, n: int) -> None:
         self.inp = replace(self.inp, valid=mask)
@@ -89,11 +115,21 @@ class Drive(RuleBasedStateMachine):
 
     def check_step(self) -> None:
         o, p, i = self.out, self.prev, self.history[-1]
-        assert o is not None
+        assert o is not None and i is not None
         note(f"in={i} out={o}")
-        # Energy modes (Fig. 6).
+        soc = o.soc_used_pct
+        # Energy modes (Fig. 6): forbidden switches, and required ones within the task.
         if p is not None and o.energy_mode == EnergyMode.EV and p.energy_mode != EnergyMode.EV:
             assert i.charge_event, "EV re-entered without a charge event"
+        if p is not None and p.energy_mode == EnergyMode.EV and o.energy_mode != EnergyMode.EV:
+            assert soc <= 65.0 or i.charge_event, "EV left above SoC_CD"
+        if p is not None and o.work_mode != WorkMode.SAFE and not i.charge_event:
+            if p.energy_mode == EnergyMode.EV and soc <= 65.0:
+                assert o.energy_mode != EnergyMode.EV, "EV kept at or below SoC_CD"
+            if p.energy_mode == EnergyMode.CD and soc < 30.0:
+                assert o.energy_mode == EnergyMode.CS, "CD kept below SoC_CS"
+            if p.energy_mode == EnergyMode.CS and soc > 31.0:
+                assert o.energy_mode == EnergyMode.CD, "CS kept above SoC_CS + o"
         if p is not None and o.energy_mode == EnergyMode.CS and p.energy_mode != EnergyMode.CS:
             assert o.soc_used_pct < 30.0 or i.charge_event, "CS entered at or above SoC_CS"
         if p is not None and p.energy_mode == EnergyMode.CS and o.energy_mode == EnergyMode.CD:
@@ -106,6 +142,31 @@ class Drive(RuleBasedStateMachine):
             assert o.isg_trq_Nm == 0, "ISG torque outside CS"
         if o.work_mode == WorkMode.SAFE:
             assert o.tm_trq_Nm == o.isg_trq_Nm == o.eng_trq_Nm == 0 and not o.clutch_closed
+        # Safety rules (docs/safety.md), from the inputs alone.
+        drive = o.tm_trq_Nm + (o.eng_trq_Nm + o.isg_trq_Nm if o.clutch_closed else 0.0)
+        if i.valid & Src.PEDAL and i.brk_pedal_pct > 0.5:
+            assert drive <= 0, "brake pressed, drive torque positive"
+        if self.wait_release:
+            assert drive <= 0, "drive torque before the driver released the accelerator"
+        if o.tm_trq_Nm < 0:
+            assert round(i.tm_spd_rpm) > 30, "regenerative torque not opposing the rotation"
+        if o.eng_trq_Nm > 0:
+            n_e = round(i.eng_spd_rpm) if i.eng_spd_rpm is not None else None
+            assert n_e is None or n_e >= 1200, "engine fuelled below its minimum speed"
+            if o.clutch_closed:
+                assert round(i.tm_spd_rpm) >= 1200, "engine on the shaft below its minimum speed"
+        if o.clutch_closed:
+            assert round(i.tm_spd_rpm) >= 500, "clutch closed below the hold speed"
+        # Clutch hysteresis: with everything healthy and the layer quiet, it opens only
+        # below the off speed (or below the regen hold while braking).
+        if (p is not None and p.clutch_closed and not o.clutch_closed and i.valid == SRC_ALL
+                and not o.fault_flags & (Fault.SAFETY_CLAMP | Fault.SPEED_IMPLAUSIBLE)
+                and o.energy_mode != EnergyMode.EV and o.work_mode != WorkMode.SAFE):
+            v_used = i.veh_spd_kmh
+            shaft = abs(round(i.tm_spd_rpm))
+            assert v_used < 38.0 + 0.01 or shaft > 2100, "clutch opened above the off speed"
+            if o.td_Nm < 0:
+                assert v_used < 20.0 + 0.01 or shaft > 2100, "clutch opened in high-speed regen above the hold"
         # Clutch: closes only at or above the speed threshold (wheel speed as used).
         if o.clutch_closed and (p is None or not p.clutch_closed):
             v_used = i.veh_spd_kmh if i.valid & Src.SPEED else AREA.params.vehicle.kmh_from_shaft_rpm(
@@ -144,14 +205,23 @@ class Drive(RuleBasedStateMachine):
         assert o.brk_fric_wheel_Nm >= 0
 
     @invariant()
-    def outputs_are_finite(self) -> None:
-        if self.out is not None:
-            assert all(math.isfinite(x) for x in (self.out.tm_trq_Nm, self.out.eng_trq_Nm))
+    def friction_brake_covers_the_pedal(self) -> None:
+        """The pedal's brake demand is met at once: friction plus regeneration."""
+        o, i = self.out, self.history[-1] if self.history else None
+        if o is None or i is None or not i.valid & Src.PEDAL or i.brk_pedal_pct <= 0.5:
+            return
+        demand = min(i.brk_pedal_pct, 100.0) / 100.0 * 6700.0
+        regen = max(-(o.tm_trq_Nm + (o.eng_trq_Nm + o.isg_trq_Nm if o.clutch_closed else 0.0)), 0.0)
+        assert o.brk_fric_wheel_Nm / 5.33 + regen >= demand - 20.0, "brake demand not met in the task"
 
     def teardown(self) -> None:
-        """Identical inputs give identical outputs: replay into a fresh controller."""
+        """Identical inputs give identical outputs: replay into a fresh controller
+        (with the resets where they happened)."""
         fresh = Vcu(LIB)
         for k, inp in enumerate(self.history):
+            if inp is None:
+                fresh.reset()
+                continue
             assert fresh.step(inp) == self.outs[k], f"step {k} differs on replay"
 
 
