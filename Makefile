@@ -49,11 +49,12 @@ mcu-test: build cross ## the core on an emulated Cortex-M4 (QEMU mps2-an386), bi
 format: ## clang-format the firmware sources (.clang-format)
 	clang-format -i $(C_SOURCES)
 
-lint: setup ## ruff on Python; clang-format check and cppcheck on the firmware
-	$(VENV)/bin/ruff check pyhil tests
+lint: setup ## ruff on Python; clang-format, cppcheck and MISRA C:2012 (cppcheck's addon) on the firmware
+	$(VENV)/bin/ruff check pyhil tests firmware/tools
 	clang-format --dry-run --Werror $(C_SOURCES)
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
+	$(PY) firmware/tools/misra.py
 
 COVERAGE_MIN ?= 95
 COVERAGE_BRANCH_MIN ?= 85

@@ -88,16 +88,17 @@ def gen_source(db: Database, src: str) -> str:
     out = [BANNER.format(src=src), '#include "phsb_can.h"\n\n']
     out.append(
         "static uint64_t load_le(const uint8_t src[8])\n{\n    uint64_t w = 0u;\n"
-        "    for (uint32_t i = 0u; i < 8u; i++) {\n        w |= (uint64_t)src[i] << (8u * i);\n    }\n"
+        "    for (uint32_t i = 0u; i < 8u; i++) {\n        const uint32_t shift = 8u * i;\n        w |= ((uint64_t)src[i]) << shift;\n    }\n"
         "    return w;\n}\n\n"
         "static void store_le(uint8_t dst[8], uint64_t w)\n{\n"
-        "    for (uint32_t i = 0u; i < 8u; i++) {\n        dst[i] = (uint8_t)(w >> (8u * i));\n    }\n}\n\n"
+        "    for (uint32_t i = 0u; i < 8u; i++) {\n        const uint32_t shift = 8u * i;\n        dst[i] = (uint8_t)(w >> shift);\n    }\n}\n\n"
         "static uint32_t field(uint64_t w, uint32_t start, uint64_t mask)\n{\n"
         "    return (uint32_t)((w >> start) & mask);\n}\n\n"
         "/* Two's-complement sign extension of a raw field of `len` bits (len <= 31). */\n"
         "static int32_t sext(uint32_t raw, uint32_t len)\n{\n"
         "    const uint32_t sign = 1u << (len - 1u);\n"
-        "    return (int32_t)(raw ^ sign) - (int32_t)sign;\n}\n\n"
+        "    const uint32_t flipped = raw ^ sign;\n"
+        "    return (int32_t)flipped - (int32_t)sign;\n}\n\n"
     )
     out.append("const phsb_msg_info_t phsb_msgs[PHSB_MSG_COUNT] = {\n")
     for msg in db.messages:

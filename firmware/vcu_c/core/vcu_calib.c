@@ -107,19 +107,32 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
     }
 }
 
-const char *vcu_calib_problem(const vcu_calib_t *cal)
+/* Index of the first rule the calibration breaks; CALIB_RULES when none. */
+static uint32_t first_broken(const vcu_calib_t *cal)
 {
-    if (cal == NULL) {
-        return "no calibration (NULL)";
-    }
     calib_rule_t r[CALIB_RULES];
     calib_rules(cal, r);
-    for (uint32_t i = 0u; i < CALIB_RULES; i++) {
-        if (r[i].ok == 0u) {
-            return r[i].rule;
+    uint32_t i = 0u;
+    while ((i < CALIB_RULES) && (r[i].ok != 0u)) {
+        i++;
+    }
+    return i;
+}
+
+const char *vcu_calib_problem(const vcu_calib_t *cal)
+{
+    const char *why = "";
+    if (cal == NULL) {
+        why = "no calibration (NULL)";
+    } else {
+        calib_rule_t r[CALIB_RULES];
+        calib_rules(cal, r);
+        const uint32_t i = first_broken(cal);
+        if (i < CALIB_RULES) {
+            why = r[i].rule;
         }
     }
-    return "";
+    return why;
 }
 
 int32_t vcu_calib_check(const vcu_calib_t *cal)
@@ -127,5 +140,5 @@ int32_t vcu_calib_check(const vcu_calib_t *cal)
     if (cal == NULL) {
         return VCU_ERR_ARG;
     }
-    return (vcu_calib_problem(cal)[0] == '\0') ? VCU_OK : VCU_ERR_CALIB;
+    return (first_broken(cal) == CALIB_RULES) ? VCU_OK : VCU_ERR_CALIB;
 }

@@ -47,15 +47,15 @@ typedef enum {
 
 /* Input sources; a set bit in vcu_inputs_t.valid says the source is fresh. */
 enum {
-    VCU_SRC_PEDAL = 1u << 0,
-    VCU_SRC_SPEED = 1u << 1,
-    VCU_SRC_TM = 1u << 2,
-    VCU_SRC_TM_LIM = 1u << 3,
-    VCU_SRC_ISG = 1u << 4,
-    VCU_SRC_ISG_LIM = 1u << 5,
-    VCU_SRC_ENG = 1u << 6,
-    VCU_SRC_BMS = 1u << 7,
-    VCU_SRC_BMS_LIM = 1u << 8,
+    VCU_SRC_PEDAL = 0x001u,
+    VCU_SRC_SPEED = 0x002u,
+    VCU_SRC_TM = 0x004u,
+    VCU_SRC_TM_LIM = 0x008u,
+    VCU_SRC_ISG = 0x010u,
+    VCU_SRC_ISG_LIM = 0x020u,
+    VCU_SRC_ENG = 0x040u,
+    VCU_SRC_BMS = 0x080u,
+    VCU_SRC_BMS_LIM = 0x100u,
     VCU_SRC_ALL = 0x1FFu
 };
 

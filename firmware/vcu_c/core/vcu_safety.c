@@ -438,10 +438,13 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
     if (changed(&proposed, cmd) != 0u) {
         cmd->fault_flags |= VCU_F_SAFETY_CLAMP;
     }
-    s->clutch_steps =
-        (cmd->clutch_closed != 0u)
-            ? ((s->clutch_steps < UINT8_MAX) ? (uint8_t)(s->clutch_steps + 1u) : s->clutch_steps)
-            : 0u;
+    if (cmd->clutch_closed == 0u) {
+        s->clutch_steps = 0u;
+    } else if (s->clutch_steps < UINT8_MAX) {
+        s->clutch_steps++;
+    } else {
+        /* saturated */
+    }
     s->clutch_prev = cmd->clutch_closed;
     s->drive_prev_dNm = vcu_max_i32(wheel_drive_dNm(cmd), 0);
     push_hist(s->tm_hist_dNm, cmd->tm_trq_dNm);

@@ -167,14 +167,17 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
     if ((in->energy_mode != (uint8_t)VCU_EM_EV) && (in->v_c01kmh > cal->regen_v_min_c01kmh)) {
         regen = demand;
         if (in->v_c01kmh < cal->regen_v_full_c01kmh) {
-            regen = vcu_muldiv(regen, (int32_t)in->v_c01kmh - cal->regen_v_min_c01kmh,
-                               (int32_t)cal->regen_v_full_c01kmh - cal->regen_v_min_c01kmh);
+            regen = vcu_muldiv(regen, (int32_t)in->v_c01kmh - (int32_t)cal->regen_v_min_c01kmh,
+                               (int32_t)cal->regen_v_full_c01kmh - (int32_t)cal->regen_v_min_c01kmh);
         }
         if (in->brk_pml >= cal->regen_pedal_fade_end_pml) {
             regen = 0;
         } else if (in->brk_pml > cal->regen_pedal_fade_start_pml) {
-            regen = vcu_muldiv(regen, (int32_t)cal->regen_pedal_fade_end_pml - in->brk_pml,
-                               (int32_t)cal->regen_pedal_fade_end_pml - cal->regen_pedal_fade_start_pml);
+            regen =
+                vcu_muldiv(regen, (int32_t)cal->regen_pedal_fade_end_pml - (int32_t)in->brk_pml,
+                           (int32_t)cal->regen_pedal_fade_end_pml - (int32_t)cal->regen_pedal_fade_start_pml);
+        } else {
+            /* light braking: the full regenerative share */
         }
         const int32_t cap = vcu_min_i32(tm_cap_dNm(in, in->tm_gen_max_dNm), cal->regen_trq_max_dNm);
         regen = vcu_min_i32(regen, trq_for_charge_dNm(in->p_chg_max_W, in->shaft_rpm, cap, cal));

@@ -5,7 +5,8 @@ static uint64_t load_le(const uint8_t src[8])
 {
     uint64_t w = 0u;
     for (uint32_t i = 0u; i < 8u; i++) {
-        w |= (uint64_t)src[i] << (8u * i);
+        const uint32_t shift = 8u * i;
+        w |= ((uint64_t)src[i]) << shift;
     }
     return w;
 }
@@ -13,7 +14,8 @@ static uint64_t load_le(const uint8_t src[8])
 static void store_le(uint8_t dst[8], uint64_t w)
 {
     for (uint32_t i = 0u; i < 8u; i++) {
-        dst[i] = (uint8_t)(w >> (8u * i));
+        const uint32_t shift = 8u * i;
+        dst[i] = (uint8_t)(w >> shift);
     }
 }
 
@@ -26,7 +28,8 @@ static uint32_t field(uint64_t w, uint32_t start, uint64_t mask)
 static int32_t sext(uint32_t raw, uint32_t len)
 {
     const uint32_t sign = 1u << (len - 1u);
-    return (int32_t)(raw ^ sign) - (int32_t)sign;
+    const uint32_t flipped = raw ^ sign;
+    return (int32_t)flipped - (int32_t)sign;
 }
 
 const phsb_msg_info_t phsb_msgs[PHSB_MSG_COUNT] = {
