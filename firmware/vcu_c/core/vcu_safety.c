@@ -16,6 +16,11 @@ void vcu_safety_init(vcu_safety_t *s)
     s->release_wait = 1u;
 }
 
+uint32_t vcu_sizeof_safety(void)
+{
+    return (uint32_t)sizeof(vcu_safety_t);
+}
+
 static uint8_t has(const vcu_inputs_t *in, uint16_t src)
 {
     return (uint8_t)((in->valid & src) != 0u);

@@ -31,6 +31,8 @@ enum {
 };
 
 void vcu_safety_init(vcu_safety_t *s);
+/* For bindings that test the hooks on their own: the state's size. */
+uint32_t vcu_sizeof_safety(void);
 
 /* Input hook: updates the layer's state from this step's inputs, adds its flags to
  * *faults, and returns the accelerator (pml) the strategy may act on. */

@@ -1,0 +1,110 @@
+"""The safety layer's hooks on their own, as panda tests its safety code: any inputs,
+any proposal from a (possibly wrong) strategy; after vcu_safety_tx the rules hold."""
+
+from __future__ import annotations
+
+import ctypes as C
+import math
+
+import hypothesis.strategies as st
+from hypothesis import given, settings
+
+from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+
+LIB = load_library()
+LIB.vcu_sizeof_safety.restype = C.c_uint32
+LIB.vcu_safety_init.argtypes = [C.c_void_p]
+LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
+LIB.vcu_safety_rx.restype = C.c_uint16
+LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+CAL = Vcu.default_calib(LIB)
+ETA = 0.90
+I16 = st.integers(-32768, 32767)
+U16 = st.integers(0, 65535)
+
+
+def rpm_inputs():
+    return st.builds(
+        dict,
+        valid=st.integers(0, SRC_ALL) | st.just(SRC_ALL),
+        acc_pedal_pml=st.integers(0, 1100), brk_pedal_pml=st.integers(0, 1100),
+        tm_spd_rpm=st.integers(-3200, 3200), eng_spd_rpm=st.integers(0, 3000),
+        tm_trq_mot_max_dNm=st.integers(0, 30000), tm_trq_gen_max_dNm=st.integers(0, 30000),
+        isg_trq_mot_max_dNm=st.integers(0, 6000), isg_trq_gen_max_dNm=st.integers(0, 6000),
+        p_dis_max_hW=st.integers(0, 3000), p_chg_max_hW=st.integers(0, 3000),
+        tm_trq_act_dNm=I16, isg_trq_act_dNm=I16, eng_trq_act_dNm=I16,
+    )
+
+
+def proposals():
+    return st.builds(
+        dict,
+        tm_trq_dNm=I16, isg_trq_dNm=I16, eng_trq_dNm=st.integers(-100, 32767), eng_spd_req_rpm=st.integers(0, 3000),
+        brk_fric_daNm=U16, eng_on=st.integers(0, 1), clutch_closed=st.integers(0, 1),
+        fault_flags=st.sampled_from([0, int(Fault.SAFE_STOP)]),
+    )
+
+
+def elec_kw(t_dNm: int, n: float) -> float:
+    mech = t_dNm / 10 * n * math.pi / 30 / 1e3
+    return mech / ETA if mech > 0 else mech * ETA
+
+
+@settings(max_examples=400, deadline=None)
+@given(steps=st.lists(st.tuples(rpm_inputs(), proposals()), min_size=1, max_size=12))
+def test_any_proposal_leaves_within_the_rules(steps):
+    state = C.create_string_buffer(LIB.vcu_sizeof_safety())
+    LIB.vcu_safety_init(state)
+    wait = True  # the layer starts waiting for a released accelerator
+    prev_drive = 0.0
+    clutch_prev = False
+    for fields, prop in steps:
+        i = RawInputs(**fields)
+        faults = C.c_uint32(0)
+        acc_for_strategy = LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(faults))
+        o = RawOutputs(**prop)
+        LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
+        ok = lambda src: bool(i.valid & src)  # noqa: E731
+        pedal = ok(Src.PEDAL)
+        needed = Src.TM | Src.TM_LIM | Src.BMS | Src.BMS_LIM | Src.PEDAL
+        if (i.valid & needed) != needed or o.fault_flags & (Fault.TORQUE_MON | Fault.ACC_RANGE):
+            wait = True
+        elif pedal and i.acc_pedal_pml <= 5:
+            wait = False
+        drive = o.tm_trq_dNm + ((o.eng_trq_dNm + o.isg_trq_dNm) if o.clutch_closed else 0)
+        if wait or not pedal:
+            assert drive <= 0 and acc_for_strategy == 0, "drive torque while waiting for the driver"
+        if pedal and min(i.brk_pedal_pml, 1000) > 5:
+            assert drive <= 0, "R1: braking with drive torque"
+            demand = min(i.brk_pedal_pml, 1000) * 6700 / 100  # dNm at the shaft
+            assert o.brk_fric_daNm >= int((demand - max(-drive, 0)) * 533 / 10000) - 1, "R2"
+        if o.tm_trq_dNm < 0:
+            assert i.tm_spd_rpm > 30, "R3: regen against the rotation"
+        if not ok(Src.TM) or not ok(Src.BMS) or prop["fault_flags"]:
+            assert o.tm_trq_dNm == o.isg_trq_dNm == o.eng_trq_dNm == 0 and not o.clutch_closed, "safe stop"
+        if o.clutch_closed:
+            assert ok(Src.ENG) and ok(Src.ISG)
+            assert i.tm_spd_rpm >= (500 if clutch_prev else 1200), "R4: clutch"
+        if o.eng_trq_dNm > 0:
+            assert i.eng_spd_rpm >= 1200 and (not o.clutch_closed or i.tm_spd_rpm >= 1200), "R4: fuel"
+            assert o.eng_on
+        if not o.clutch_closed and o.eng_trq_dNm > 0:
+            assert o.eng_trq_dNm <= -o.isg_trq_dNm, "R4: APU shaft balance"
+        mot = min(i.tm_trq_mot_max_dNm, 30000) if ok(Src.TM_LIM) else 0
+        gen = min(i.tm_trq_gen_max_dNm, 30000) if ok(Src.TM_LIM) else 0
+        assert -gen <= o.tm_trq_dNm <= mot, "R6: drive motor limits"
+        im = i.isg_trq_mot_max_dNm if ok(Src.ISG_LIM) else 0
+        ig = i.isg_trq_gen_max_dNm if ok(Src.ISG_LIM) else 0
+        assert -ig <= o.isg_trq_dNm <= im, "R6: ISG limits"
+        assert o.eng_trq_dNm >= 0
+        assert drive <= prev_drive + 1500, "R8: drive torque rate"
+        n_isg = i.tm_spd_rpm if o.clutch_closed else o.eng_spd_req_rpm
+        p = elec_kw(o.tm_trq_dNm, i.tm_spd_rpm) + elec_kw(o.isg_trq_dNm, n_isg)
+        moved = abs(elec_kw(o.tm_trq_dNm, i.tm_spd_rpm)) + abs(elec_kw(o.isg_trq_dNm, n_isg))
+        lim = ok(Src.BMS_LIM)
+        dis = max(i.p_dis_max_hW / 10 - 3.0, 0.0) if lim else 0.0
+        chg = i.p_chg_max_hW / 10 + 3.0 if lim else 0.0
+        tol = 0.5 + 0.03 * moved + 0.2
+        assert -chg - tol <= p <= dis + tol, "R7: battery power"
+        prev_drive = max(drive, 0)
+        clutch_prev = bool(o.clutch_closed)
