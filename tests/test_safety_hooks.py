@@ -64,7 +64,11 @@ def test_any_proposal_leaves_within_the_rules(steps):
         acc_for_strategy = LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(faults))
         o = RawOutputs(**prop)
         LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
-        ok = lambda src: bool(i.valid & src)  # noqa: E731
+        valid = i.valid
+
+        def ok(src: int, valid: int = valid) -> bool:
+            return bool(valid & src)
+
         pedal = ok(Src.PEDAL)
         needed = Src.TM | Src.TM_LIM | Src.BMS | Src.BMS_LIM | Src.PEDAL
         if (i.valid & needed) != needed or o.fault_flags & (Fault.TORQUE_MON | Fault.ACC_RANGE):
