@@ -144,7 +144,8 @@ class Drive(RuleBasedStateMachine):
             assert o.tm_trq_Nm == o.isg_trq_Nm == o.eng_trq_Nm == 0 and not o.clutch_closed
         # Safety rules (docs/safety.md), from the inputs alone.
         drive = o.tm_trq_Nm + (o.eng_trq_Nm + o.isg_trq_Nm if o.clutch_closed else 0.0)
-        if i.valid & Src.PEDAL and i.brk_pedal_pct > 0.5:
+        brk_pml = min(round(i.brk_pedal_pct * 10), 1000)  # as sent; 5 pml is the deadband
+        if i.valid & Src.PEDAL and brk_pml > 5:
             assert drive <= 0, "brake pressed, drive torque positive"
         if self.wait_release:
             assert drive <= 0, "drive torque before the driver released the accelerator"
@@ -208,9 +209,9 @@ class Drive(RuleBasedStateMachine):
     def friction_brake_covers_the_pedal(self) -> None:
         """The pedal's brake demand is met at once: friction plus regeneration."""
         o, i = self.out, self.history[-1] if self.history else None
-        if o is None or i is None or not i.valid & Src.PEDAL or i.brk_pedal_pct <= 0.5:
+        if o is None or i is None or not i.valid & Src.PEDAL or round(i.brk_pedal_pct * 10) <= 5:
             return
-        demand = min(i.brk_pedal_pct, 100.0) / 100.0 * 6700.0
+        demand = min(round(i.brk_pedal_pct * 10), 1000) / 1000.0 * 6700.0
         regen = max(-(o.tm_trq_Nm + (o.eng_trq_Nm + o.isg_trq_Nm if o.clutch_closed else 0.0)), 0.0)
         assert o.brk_fric_wheel_Nm / 5.33 + regen >= demand - 20.0, "brake demand not met in the task"
 

@@ -205,6 +205,21 @@ static int32_t wheel_drive_dNm(const vcu_outputs_t *cmd)
            ((cmd->clutch_closed != 0u) ? ((int32_t)cmd->eng_trq_dNm + cmd->isg_trq_dNm) : 0);
 }
 
+/* APU shaft on its own (clutch open): the ISG absorbs what the engine gives, no more,
+ * and the engine gives no more than the ISG absorbs. Applied after every rule that
+ * may cut one of the two. */
+static void apu_balance(vcu_outputs_t *cmd)
+{
+    if (cmd->clutch_closed == 0u) {
+        const int32_t absorbed = vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0);
+        const int32_t eng = vcu_min_i32(cmd->eng_trq_dNm, absorbed);
+        cmd->eng_trq_dNm = (int16_t)eng;
+        if (cmd->isg_trq_dNm < 0) {
+            cmd->isg_trq_dNm = (int16_t)(-eng);
+        }
+    }
+}
+
 /* R4: clutch and engine only where the engine can run, on a healthy engine side. */
 static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                               vcu_outputs_t *cmd)
@@ -231,15 +246,7 @@ static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, con
     if (fuel_ok == 0u) {
         cmd->eng_trq_dNm = 0; /* eng_on may stay: the ISG spins the engine up first */
     }
-    if (cmd->clutch_closed == 0u) {
-        /* APU shaft on its own: the ISG absorbs what the engine gives, no more. */
-        const int32_t absorbed = vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0);
-        const int32_t eng = vcu_min_i32(cmd->eng_trq_dNm, absorbed);
-        cmd->eng_trq_dNm = (int16_t)eng;
-        if (cmd->isg_trq_dNm < 0) {
-            cmd->isg_trq_dNm = (int16_t)(-eng);
-        }
-    }
+    apu_balance(cmd);
     if (cmd->eng_on == 0u) {
         cmd->eng_trq_dNm = 0;
         cmd->eng_spd_req_rpm = 0u;
@@ -414,6 +421,7 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
 
     before = *cmd;
     rule_limits(cal, in, cmd);
+    apu_balance(cmd);
     count_hit(s, VCU_R_LIMITS, &before, cmd);
 
     /* The rate before the battery: a slower drive motor must not leave the APU's
