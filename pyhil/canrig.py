@@ -10,14 +10,23 @@ which tests this whole path without any CAN hardware or kernel support.
 
 Lockstep: for each 10 ms step the rig sends its due frames, then RIG_Sync (with the
 step number); the controller runs its task and answers; the rig waits for the
-controller's VCU_AuxCmd (its last frame of a step) before the plant moves on. A second
-socket monitors the interface: every frame on it goes into the bus statistics and
-the logs (BLF and candump format), stamped with the simulated time of its step.
+controller's VCU_AuxCmd before the plant moves on (VCU_Status, every tenth step, follows
+it and is read with the next step's replies). A second socket monitors the interface:
+every frame on it goes into the bus statistics and the logs (BLF and candump format),
+stamped with the simulated time of its step.
+
+Nothing here depends on how fast the machine is: the rig waits for a reply as long as
+`reply_timeout_s` (10 s), in short receive slices, and between slices asks the
+controller's process (or node thread) whether it is still there. A dead controller is
+so noticed within about one slice, a slow one is simply waited for. The controller
+program is started and then waited for until it reports on stderr that it runs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
+import select
 import subprocess
 import threading
 import time
@@ -33,7 +42,8 @@ VCU_PROGRAM = Path(__file__).resolve().parent.parent / "build" / "host" / "vcu"
 SYNC_ID = 0x050
 PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300
 VCU_IDS = {PTCMD_ID, AUXCMD_ID, STATUS_ID}
-REPLY_TIMEOUT_S = 0.1
+REPLY_TIMEOUT_S = 10.0  # how long a live controller may take to answer one step (or to start)
+POLL_S = 0.01  # receive slice; the controller's process is checked between slices
 
 
 class CanRigError(RuntimeError):
@@ -42,6 +52,38 @@ class CanRigError(RuntimeError):
     def __init__(self, message: str) -> None:
         super().__init__(message)
         self.t_monotonic = time.monotonic()  # when it was noticed
+
+
+class ControllerLostError(CanRigError):
+    """The controller's process exited (or its node thread ended) during a run."""
+
+
+def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S) -> subprocess.Popen:
+    """Start `vcu --iface IFACE --clock CLOCK` and wait until it is on the bus: it prints
+    one line on stderr once its socket is bound. Its stop report comes at exit
+    (`proc.communicate()`, bytes)."""
+    if not VCU_PROGRAM.is_file():
+        raise CanRigError(f"{VCU_PROGRAM}: controller program not built; run `make build`")
+    proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", iface, "--clock", clock], stderr=subprocess.PIPE)
+    fd = proc.stderr.fileno()
+    line = b""
+    deadline = time.monotonic() + timeout_s
+    while b"\n" not in line:
+        if proc.poll() is not None:
+            rest = proc.stderr.read() or b""
+            text = (line + rest).decode(errors="replace").strip()
+            raise CanRigError(f"the controller program exited at start (code {proc.returncode}): {text}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            raise CanRigError(f"the controller program did not report running within {timeout_s:g} s")
+        ready, _, _ = select.select([fd], [], [], POLL_S)
+        if ready:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                time.sleep(POLL_S)  # stderr closed: its exit follows
+            line += chunk
+    return proc
 
 
 def parse_bus(spec: str) -> tuple[str, str, int]:
@@ -80,6 +122,12 @@ class VirtualController(threading.Thread):
         self.bus, self.vcu = bus, Vcu()
         self.running = True
 
+    def stop(self) -> None:
+        """End the thread (it finishes the frame in hand) and close its bus."""
+        self.running = False
+        self.join()
+        self.bus.shutdown()
+
     def run(self) -> None:
         while self.running:
             msg = self.bus.recv(timeout=0.05)
@@ -93,21 +141,27 @@ class VirtualController(threading.Thread):
 
 
 class CanTransport:
-    def __init__(self, spec: str, out_dir: Path, attach: bool = False, inject=None) -> None:
+    """The rig's side of a python-can bus in lockstep with one controller.
+
+    `reply_timeout_s`: how long to wait for a live controller's answer to one step;
+    `inject(step)`: extra frames to send each step (fault tests)."""
+
+    def __init__(self, spec: str, out_dir: Path, attach: bool = False, inject=None,
+                 reply_timeout_s: float = REPLY_TIMEOUT_S) -> None:
         self.interface, self.channel, self.bitrate = parse_bus(spec)
+        self.reply_timeout_s = reply_timeout_s
+        self.attach = attach
+        self.down = False  # the controller is stopped (a fault, or it died): no replies awaited
         self.db = load_dbc()
         self.names = {m.frame_id: m.name for m in self.db.messages}
         self.stats = BusStats(self.bitrate, {m.frame_id: m.cycle_time for m in self.db.messages})
         self.proc: subprocess.Popen | None = None
         self.node: VirtualController | None = None
         self.inject = inject  # optional callable(step) -> frames to add (fault tests)
-        self._node_bus = None
         if self.interface == "virtual":
-            self._node_bus = open_bus("virtual", self.channel, self.bitrate, receive_own_messages=False)
-            self.node = VirtualController(self._node_bus)
-            self.node.start()
+            self._start_node()
         elif self.interface == "socketcan" and not attach:
-            self._start_controller()
+            self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
         self.bus = open_bus(self.interface, self.channel, self.bitrate)
         self.monitor = open_bus(self.interface, self.channel, self.bitrate)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -116,20 +170,39 @@ class CanTransport:
         self._sync_step = -1
         self.replies_seen = 0
 
-    def _start_controller(self) -> None:
-        if not VCU_PROGRAM.is_file():
-            raise CanRigError(f"{VCU_PROGRAM}: controller program not built; run `make build`")
-        self.proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", self.channel, "--clock", "lockstep", "--quiet"],
-                                     stderr=subprocess.PIPE, text=True)
-        time.sleep(0.2)
-        if self.proc.poll() is not None:
-            err = self.proc.stderr.read() if self.proc.stderr else ""
-            raise CanRigError(f"the controller program exited at start (code {self.proc.returncode}): {err.strip()}")
+    def _start_node(self) -> None:
+        self.node = VirtualController(open_bus("virtual", self.channel, self.bitrate, receive_own_messages=False))
+        self.node.start()
 
     def _controller_dead(self) -> str | None:
         if self.proc is not None and self.proc.poll() is not None:
             return f"the controller process exited (code {self.proc.returncode})"
+        if self.node is not None and not self.node.is_alive():
+            return "the controller node's thread ended"
         return None
+
+    def controller_down(self) -> None:
+        """Stop the controller (a fault): the process is killed (SIGKILL, as a crash or
+        a power loss would), the virtual node's thread ended. Steps go on without replies."""
+        if self.node is not None:
+            self.node.stop()
+            self.node = None
+        elif self.proc is not None:
+            self.proc.kill()
+            self.proc.communicate()
+            self.proc = None
+        elif not self.down:
+            raise CanRigError(f"{self.interface}:{self.channel}: controller faults need a controller the rig "
+                              "starts itself (socketcan without --attach, or virtual)")
+        self.down = True
+
+    def controller_up(self) -> None:
+        """Start a fresh controller (vcu_init): a new process, or a new virtual node."""
+        if self.interface == "virtual":
+            self._start_node()
+        else:
+            self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
+        self.down = False
 
     def exchange(self, step: int, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
         send = self.bus.send
@@ -143,16 +216,27 @@ class CanTransport:
         except can.CanError as exc:
             raise CanRigError(f"send on {self.interface}:{self.channel} failed: {exc}") from None
         replies: list[tuple[int, bytes]] = []
-        deadline = time.monotonic() + REPLY_TIMEOUT_S
+        if self.down:
+            self._drain_monitor()
+            return replies
+        deadline = time.monotonic() + self.reply_timeout_s
+        next_check = 0.0
         while True:
-            # Short waits, so that a dead controller process is noticed within ~10 ms.
-            msg = self.bus.recv(timeout=min(0.01, max(0.0, deadline - time.monotonic())))
-            if msg is None:
+            # Short slices; between them the controller's process is asked whether it is
+            # still there. Only a live controller silent for reply_timeout_s is an error.
+            msg = self.bus.recv(timeout=POLL_S)
+            now = time.monotonic()
+            if msg is None or now >= next_check:
                 why = self._controller_dead()
-                if why is None and time.monotonic() < deadline:
-                    continue
-                why = why or "no reply from the controller within 100 ms"
-                raise CanRigError(f"step {step}: {why}; frame log and trace kept so far")
+                if why is not None:
+                    self.down = True
+                    raise ControllerLostError(f"step {step}: {why}; frame log and trace kept so far")
+                if now >= deadline:
+                    raise CanRigError(f"step {step}: no reply from the controller within {self.reply_timeout_s:g} s "
+                                      f"although it runs (is it on {self.interface}:{self.channel}, in lockstep?)")
+                next_check = now + POLL_S
+            if msg is None:
+                continue
             if msg.arbitration_id in VCU_IDS and not msg.is_extended_id:
                 replies.append((msg.arbitration_id, bytes(msg.data)))
                 if msg.arbitration_id == AUXCMD_ID:
@@ -194,22 +278,21 @@ class CanTransport:
 
     def close(self) -> str:
         """Stop everything; returns the controller's last words (its stop report)."""
-        report = ""
+        report = b""
         if self.node is not None:
-            self.node.running = False
-            self.node.join(timeout=1.0)
+            self.node.stop()
         if self.proc is not None:
             if self.proc.poll() is None:
                 self.proc.terminate()
             try:
-                _, report = self.proc.communicate(timeout=5.0)
+                _, report = self.proc.communicate(timeout=self.reply_timeout_s)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
+                self.proc.communicate()
         with contextlib.suppress(can.CanError):
             self._drain_monitor()
         for log in self.loggers:
             log.stop()
-        for b in (self.bus, self.monitor, self._node_bus):
-            if b is not None:
-                b.shutdown()
-        return (report or "").strip()
+        for b in (self.bus, self.monitor):
+            b.shutdown()
+        return (report or b"").decode(errors="replace").strip()
