@@ -5,7 +5,8 @@
     [cycle]
     name = "ccbc"            # a shipped cycle, or: path = "my_cycle.csv" (time_s,speed_kmh)
     repetitions = 3
-    duration_s = 100         # optional: only the first 100 s
+    start_s = 1228           # optional: begin there (the bus starts at rest: pick a stop)
+    duration_s = 100         # optional: only 100 s (from start_s)
     [vehicle]
     payload_kg = 2800        # on top of the 10,300 kg unladen bus (2800 = full load)
     grade_pct = 0.0
@@ -15,6 +16,13 @@
     [run]
     bus = "ideal"            # ideal | sim (the CLI's --bus wins)
     trace_hz = 10
+    [driver]
+    release_at_s = [14.0]    # optional: the driver lifts off the accelerator at these times ...
+    release_for_s = 0.5      # ... for this long (braking still allowed)
+    [[fault]]                # any number: faults the rig injects (pyhil/faultspec.py, docs/faults.md)
+    kind = "silence"
+    target = "TMC"
+    start_s = 20
 """
 
 from __future__ import annotations
@@ -24,11 +32,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .cycles import Cycle, load_cycle
+from .dbc import DbcError, load_dbc
+from .faultspec import FaultSpec, FaultSpecError, parse_faults
 from .maps import DataFileError
 
 UNLADEN_KG = 10300.0
 BUS_MODES = ("ideal", "sim")
+START_MAX_KMH = 2.0  # a cycle window must begin (nearly) at rest: the plant starts there
 
 
 class ScenarioError(ValueError):
@@ -47,6 +60,11 @@ class Scenario:
     bus: str
     trace_hz: float
     source: Path | None = None
+    faults: tuple[FaultSpec, ...] = ()
+    driver_releases: tuple[tuple[float, float], ...] = ()  # (from, to) s: accelerator released
+
+    def accelerator_released(self, t: float) -> bool:
+        return any(a <= t < b for a, b in self.driver_releases)
 
     @property
     def mass_kg(self) -> float:
@@ -55,10 +73,11 @@ class Scenario:
 
 SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], bool]]] = {
     "cycle": {"name": (str, False), "path": (str, False), "repetitions": (int, False),
-              "duration_s": ((int, float), False)},
+              "start_s": ((int, float), False), "duration_s": ((int, float), False)},
     "vehicle": {"payload_kg": ((int, float), False), "grade_pct": ((int, float), False)},
     "battery": {"soc_initial_pct": ((int, float), True), "capacity_Ah": ((int, float), False)},
     "run": {"bus": (str, False), "trace_hz": ((int, float), False)},
+    "driver": {"release_at_s": (list, False), "release_for_s": ((int, float), False)},
 }
 
 
@@ -68,8 +87,10 @@ def _check_fields(path: Path, doc: dict[str, Any]) -> None:
             if not isinstance(value, str):
                 raise ScenarioError(f"{path}: field '{key}' must be a string")
             continue
+        if key == "fault":
+            continue  # checked by pyhil.faultspec once the cycle is known
         if key not in SCHEMA:
-            raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)})")
+            raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)}, fault)")
         if not isinstance(value, dict):
             raise ScenarioError(f"{path}: '{key}' must be a [section]")
         for field, v in value.items():
@@ -110,6 +131,8 @@ def load_scenario(path: Path | str) -> Scenario:
         cycle = load_cycle(cyc.get("name") or cyc["path"], base=path.parent).repeated(reps)
     except DataFileError as exc:
         raise ScenarioError(f"{path}: field 'cycle.{'name' if 'name' in cyc else 'path'}': {exc}") from None
+    if "start_s" in cyc:
+        cycle = _window_start(path, cycle, cyc["start_s"])
     if "duration_s" in cyc:
         cut = _in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s)
         keep = cycle.time_s <= cut
@@ -119,6 +142,13 @@ def load_scenario(path: Path | str) -> Scenario:
     if bus not in BUS_MODES:
         raise ScenarioError(f"{path}: field 'run.bus' = {bus!r}: one of {', '.join(BUS_MODES)}")
     cap = bat.get("capacity_Ah")
+    releases = _releases(path, doc.get("driver", {}), cycle.duration_s)
+    faults: tuple[FaultSpec, ...] = ()
+    if "fault" in doc:
+        try:
+            faults = parse_faults(doc["fault"], load_dbc(), cycle.duration_s)
+        except (FaultSpecError, DbcError) as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
     return Scenario(
         name=doc.get("name", path.stem),
         description=doc.get("description", ""),
@@ -130,4 +160,32 @@ def load_scenario(path: Path | str) -> Scenario:
         bus=bus,
         trace_hz=_in_range(path, "run.trace_hz", run.get("trace_hz", 10.0), 0.1, 100.0),
         source=path,
+        faults=faults,
+        driver_releases=releases,
     )
+
+
+def _releases(path: Path, drv: dict[str, Any], run_s: float) -> tuple[tuple[float, float], ...]:
+    """Scripted lift-offs: a driver releases the accelerator when the bus stops pulling
+    (a fault scenario's recovery may need it); the PI driver alone would not."""
+    times = drv.get("release_at_s", [])
+    span = _in_range(path, "driver.release_for_s", drv.get("release_for_s", 0.5), 0.05, 60.0)
+    out = []
+    for t in times:
+        if isinstance(t, bool) or not isinstance(t, (int, float)):
+            raise ScenarioError(f"{path}: field 'driver.release_at_s' holds {t!r}: times in s")
+        out.append((_in_range(path, "driver.release_at_s", t, 0.0, run_s), float(t) + span))
+    return tuple(out)
+
+
+def _window_start(path: Path, cycle: Cycle, start: float) -> Cycle:
+    """The cycle from `start` on, shifted to begin at 0 s (interpolated at the cut)."""
+    t, v = cycle.time_s, cycle.speed_kmh
+    start = _in_range(path, "cycle.start_s", start, 0.0, float(t[-1]) - 1.0)
+    v0 = float(np.interp(start, t, v))
+    if v0 > START_MAX_KMH:
+        raise ScenarioError(f"{path}: field 'cycle.start_s' = {start:g}: the cycle runs at {v0:.1f} km/h there; "
+                            f"the bus starts at rest, so begin at a stop (<= {START_MAX_KMH:g} km/h)")
+    keep = t > start
+    return Cycle(f"{cycle.name} (from {start:g} s)", np.concatenate(([0.0], t[keep] - start)),
+                 np.concatenate(([v0], v[keep])))
