@@ -97,9 +97,20 @@ class EngineArea:
 
 
 @dataclass(frozen=True)
+class RigNodes:
+    """How the rig's actuator nodes treat the controller's commands (pyhil/nodes.py)."""
+
+    # Real inverters and engine controllers zero their torque when commands stop. 50 ms
+    # is five 10 ms command cycles: longer than any single lost or late frame, short
+    # enough that a dead controller's last torque does not drive the bus on.
+    command_timeout_ms: float = 50.0
+
+
+@dataclass(frozen=True)
 class Params:
     vehicle: Vehicle = field(default_factory=Vehicle)
     scaling: Scaling = field(default_factory=Scaling)
     pack: Pack = field(default_factory=Pack)
     fuel: Fuel = field(default_factory=Fuel)
     engine_area: EngineArea = field(default_factory=EngineArea)
+    rig: RigNodes = field(default_factory=RigNodes)

@@ -5,6 +5,14 @@ ideal: signals go straight into the controller's step function and its commands 
 sim:   every signal travels in its DBC frame at its DBC cycle time (quantised, sampled
        and held), into the controller's frame-level API; the commands come back in the
        controller's frames and act from the next 10 ms step (pyhil.simbus).
+
+Every run is watched by the independent safety monitor (pyhil.safety_monitor): the
+summary's `safety_violations` counts what it found. A scenario's [[fault]] tables need
+a bus (sim or CAN); their verdicts go to `fault_verdicts` (pyhil.faultcheck).
+
+When the controller dies during a CAN run, the rig runs on for the actuator nodes'
+command timeout and a little more, so that trace and summary show the nodes zeroing
+their torque (`controller_lost`), then stops with the error.
 """
 
 from __future__ import annotations
@@ -21,11 +29,13 @@ import numpy as np
 
 from .binding import EnergyMode, RawInputs, Vcu, load_library
 from .canrig import CanRigError
+from .dbc import load_dbc
 from .maps import load_engine, optimal_area
 from .params import Params
 from .plant.driver import PiDriver
 from .plant.interp import Lut1
 from .plant.powertrain import Commands, Plant
+from .safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
 from .scenario import Scenario
 
 DT_S = 0.01
@@ -33,7 +43,9 @@ TRACE_FIELDS = (
     "t_s", "v_ref_kmh", "v_kmh", "soc_pct", "energy_mode", "work_mode", "clutch", "eng_spd_rpm",
     "eng_trq_Nm", "isg_trq_Nm", "tm_spd_rpm", "tm_trq_Nm", "brake_friction_Nm", "batt_power_kW",
     "fuel_L_cum", "elec_kWh_cum", "p_demand_kW", "p_out_kW", "acc_pedal", "eng_bsfc_g_per_kWh",
+    "fault_flags",
 )
+COAST_EXTRA_STEPS = 3  # after a controller death: the command timeout, then this many steps
 
 
 @dataclass
@@ -68,8 +80,12 @@ class Loop:
         put on a real bus each step (fault tests)."""
         self.sc = scenario
         self.bus = bus
+        if scenario.faults and bus == "ideal":
+            raise ValueError(f"scenario {scenario.name} injects faults into frames: run it on a bus "
+                             "(--bus sim, or a CAN interface such as virtual:rig)")
         self.attach, self.inject = attach, inject
         self.transport = None  # the python-can transport while a CAN run is on
+        self.simbus = None  # the rig's nodes (bus runs), once a run has started
         self.params = params or Params()
         self.plant = Plant(self.params, scenario.mass_kg, scenario.grade_pct,
                            scenario.soc_initial_pct / 100.0, scenario.capacity_Ah)
@@ -117,6 +133,7 @@ class Loop:
         cmd = Commands()
         simbus = None
         transport = None
+        monitor = view = None
         if self.bus != "ideal":
             from .simbus import SimBus
 
@@ -125,13 +142,22 @@ class Loop:
 
                 transport = CanTransport(self.bus, out_dir, attach=self.attach, inject=self.inject)
                 self.transport = transport
-            simbus = SimBus(self.vcu, self.plant, transport=transport)
+            simbus = SimBus(self.vcu, self.plant, transport=transport, faults=self.sc.faults)
+            self.simbus = simbus
+            monitor = simbus.monitor
+        else:
+            limits = SafetyLimits.from_calib(vcu.calib, self.params.vehicle.final_drive_ratio)
+            view = BusView(load_dbc(), limits)
+            monitor = SafetyMonitor(p, view, limits)
         n_steps = self.n_steps
         v_refs, a_refs = self.v_ref, self.a_ref
         every = max(1, int(round(1.0 / (self.sc.trace_hz * DT_S))))
         stats = _Stats(self)
         complete = False
         failure: Exception | None = None
+        lost: dict | None = None
+        coast_to = n_steps
+        lift_off = bool(self.sc.driver_releases)
         wall0 = time.perf_counter()
         k = 0
         try:
@@ -139,6 +165,8 @@ class Loop:
                 t = k * DT_S
                 v_ref = v_refs[k]
                 acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S)
+                if lift_off and acc > 0.0 and self.sc.accelerator_released(t):
+                    acc = 0.0  # a scripted lift-off (scenario [driver])
                 if simbus is None:
                     self.sensors(acc, raw)
                     if on_inputs is not None:
@@ -152,14 +180,24 @@ class Loop:
                     cmd.eng_on = bool(o.eng_on)
                     cmd.clutch = bool(o.clutch_closed)
                     modes = (o.energy_mode, o.work_mode, o.td_dNm * 0.1)
+                    view.direct(k, raw.acc_pedal_pml, raw.brk_pedal_pml)
+                    monitor.check(k, CommandSample(cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm, cmd.eng_on,
+                                                   cmd.clutch, cmd.brk_wheel_Nm))
                 else:
                     modes = simbus.step(t, acc, cmd)  # fills cmd with last step's commands
+                    if simbus.lost is not None and lost is None:
+                        # Run on for the nodes' command timeout, then stop with the error.
+                        lost = {"t_s": round(t, 2), "command_timeout_ms": simbus.nodes.timeout_ms}
+                        coast_to = k + int(simbus.nodes.timeout_ms / 10) + COAST_EXTRA_STEPS
                 p.step(cmd, DT_S)
                 stats.step(t, v_ref, modes)
                 if k % every == 0:
-                    trace.row(stats.trace_row(t, v_ref, modes, acc))
+                    flags = o.fault_flags if simbus is None else simbus.fault_flags()
+                    trace.row(stats.trace_row(t, v_ref, modes, acc, flags))
                 if progress is not None and k % 100 == 0:
                     progress(t)
+                if k >= coast_to:
+                    raise simbus.lost
             complete = True
         except KeyboardInterrupt:
             pass
@@ -171,6 +209,15 @@ class Loop:
         wall = time.perf_counter() - wall0
         bus_stats = simbus.statistics() if simbus is not None else None
         summary = stats.summary(k * DT_S, wall, complete, bus_stats)
+        summary.update(monitor.verdicts.summary())
+        if simbus is not None and simbus.recorder is not None:
+            verdicts = simbus.recorder.verdicts()
+            summary["fault_verdicts"] = verdicts
+            summary["faults_pass"] = all(v["pass"] for v in verdicts) and monitor.verdicts.total == 0
+        if lost is not None:
+            # How old the last valid command was when the nodes acted on zero torque.
+            lost["plant_torque_zero_after_ms"] = simbus.lost_zero_ms
+            summary["controller_lost"] = lost
         if transport is not None:
             summary["controller_report"] = controller_report
         if failure is not None:
@@ -230,7 +277,7 @@ class _Stats:
             if p.engine.bsfc(n, te) <= 230.0:
                 self.engine_bsfc_ok += 1
 
-    def trace_row(self, t: float, v_ref_mps: float, modes: tuple, acc: float) -> tuple:
+    def trace_row(self, t: float, v_ref_mps: float, modes: tuple, acc: float, flags: int) -> tuple:
         p = self.loop.plant
         n_tm = p.body.shaft_rpm()
         td = modes[2]
@@ -243,7 +290,7 @@ class _Stats:
             f"{p.eng_trq_Nm:.1f}", f"{p.isg_trq_Nm:.1f}", f"{n_tm:.1f}", f"{p.tm_trq_Nm:.1f}",
             f"{p.brk_Nm:.0f}", f"{p.batt_W / 1e3:.3f}", f"{p.fuel_L:.5f}",
             f"{p.battery.energy_kWh:.5f}", f"{p_dem:.3f}", f"{p_out:.3f}", f"{acc:.4f}",
-            f"{bsfc:.1f}" if bsfc != "" else "",
+            f"{bsfc:.1f}" if bsfc != "" else "", int(flags),
         )
 
     def _soc_energy_kWh(self) -> float:

@@ -7,26 +7,41 @@ runs its 10 ms task and answers with its own frames; the plant nodes decode thos
 apply them from the next step (one 10 ms period of transport delay, as a periodic
 receiver sees it). The bus is error-free: frames are serialised by identifier
 arbitration at 500 kbit/s for the statistics.
+
+The same nodes serve the python-can transports (pyhil.canrig). On the way out, a
+scenario's faults act on each slot's block of frames (pyhil.faultinject); on the way
+back the actuator nodes check the commands and time out (pyhil.nodes); the safety
+monitor (pyhil.safety_monitor) judges every task's commands, and with faults the
+recorder (pyhil.faultcheck) keeps what their verdicts need.
 """
 
 from __future__ import annotations
 
 from .binding import Vcu
 from .busstats import BusStats
+from .canrig import ControllerLostError
 from .dbc import load_dbc
 from .e2e import crc8_j1850
+from .faultcheck import IN_PROCESS, STATUS_FRAME, FaultRecorder, applied_zero
+from .faultinject import CONTROLLER_DOWN, CONTROLLER_RESET, CONTROLLER_UP, RIG_DOWN, RIG_UP, FaultInjector
+from .faultspec import FaultSpec
+from .nodes import AUXCMD_ID, PTCMD_ID, ActuatorNodes
 from .plant.powertrain import Commands, Plant
+from .safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
 
 RIG_MESSAGES = ("DRV_Pedal", "CHS_Speed", "TMC_Status", "TMC_Limits", "ISG_Status", "ISG_Limits",
                 "ECU_Status", "BMS_Status", "BMS_Limits")
+STATUS_ID = 0x300
 
 
 class SimBus:
     """The rig's nodes. `transport` None: the in-process controller over the simulated
     bus; otherwise an object with exchange(step, frames) -> replies and statistics()
-    (pyhil.canrig: python-can interfaces)."""
+    (pyhil.canrig: python-can interfaces). `faults`: the scenario's [[fault]] tables;
+    `command_timeout_ms`: the actuator nodes' (default: params.rig)."""
 
-    def __init__(self, vcu: Vcu | None, plant: Plant, dbc=None, transport=None) -> None:
+    def __init__(self, vcu: Vcu | None, plant: Plant, dbc=None, transport=None,
+                 faults: tuple[FaultSpec, ...] = (), command_timeout_ms: float | None = None) -> None:
         self.db = load_dbc(dbc) if dbc else load_dbc()
         self.vcu, self.plant = vcu, plant
         self.transport = transport
@@ -35,11 +50,9 @@ class SimBus:
         self.stats = BusStats(self.db.buses[0].baudrate or 500_000, self.cycle)
         self.names = {m.frame_id: m.name for m in self.db.messages}
         self._counter = {m.frame_id: 0 for m in self.msgs}
-        self._id_bytes = {m.frame_id: bytes((m.frame_id & 0xFF, m.frame_id >> 8)) for m in self.msgs}
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._enc_cache: dict[int, tuple] = {}
         self._dec_cache: dict[int, tuple] = {}
-        self.pending = Commands()
         self._acc = [0.0]
         src = self._sources()
         # (message, cycle, id, id bytes, names, values function), in sending order.
@@ -47,6 +60,19 @@ class SimBus:
                        src[m.name][0], src[m.name][1]) for m in self.msgs]
         self.modes = (0, 0, 0.0)
         self._k = 0
+        timeout = plant.params.rig.command_timeout_ms if command_timeout_ms is None else command_timeout_ms
+        self.nodes = ActuatorNodes(timeout)
+        self.injector = FaultInjector(faults, self.db) if faults else None
+        limits = SafetyLimits.from_calib(vcu.calib if vcu is not None else None,
+                                         plant.params.vehicle.final_drive_ratio)
+        self.view = BusView(self.db, limits)
+        self.monitor = SafetyMonitor(plant, self.view, limits)
+        self.recorder = FaultRecorder(faults, IN_PROCESS if transport is None else STATUS_FRAME) if faults else None
+        self.controller_running = True
+        self.rig_running = True
+        self.lost: ControllerLostError | None = None  # the controller died (CAN transports)
+        self.lost_zero_ms: float | None = None  # then: how old the last command was when the nodes zeroed
+        self.status_flags = 0  # fault flags of the latest VCU_Status
 
     def _sources(self):
         """Per rig message: the signal names and a function giving their values now."""
@@ -86,17 +112,11 @@ class SimBus:
             "BMS_Limits": (("p_dis_max_hW", "p_chg_max_hW"), bms_limits),
         }
 
-    def step(self, t: float, acc: float, cmd: Commands) -> tuple[int, int, float]:
-        """One 10 ms slot. Fills `cmd` with the commands decoded in the previous slot."""
-        ms = self._k * 10
-        self._k += 1
+    def _build(self, ms: int) -> list[tuple[int, bytes]]:
+        """The frames the rig's nodes send in the slot starting at `ms`."""
         block = []
-        stats = self.stats
-        stats.new_slot(t)
-        rows = stats.rows
         enc_cache = self._enc_cache
         counter = self._counter
-        self._acc[0] = acc
         for m, cycle, fid, id_bytes, names, values in self._plan:
             if ms % cycle:
                 continue
@@ -117,35 +137,113 @@ class SimBus:
                 head = body[:-2] + bytes(((body[-2] & 0x0F) | (c << 4),))
                 data = hit[2][c] = head + bytes((crc8_j1850(id_bytes + head),))
             block.append((fid, data))
+        return block
+
+    def _event(self, event: str) -> None:
+        """A controller or rig fault starting now (pyhil.faultinject)."""
+        t = self.transport
+        if event == RIG_DOWN:
+            self.rig_running = False
+            self.nodes.off = True
+        elif event == RIG_UP:
+            # A new rig process: every alive counter from 0, the nodes without history.
+            self.rig_running = True
+            self.nodes.off = False
+            self.nodes.restart()
+            for fid in self._counter:
+                self._counter[fid] = 0
+        elif event == CONTROLLER_DOWN:
+            self.controller_running = False
+            if t is not None:
+                t.controller_down()
+        elif event in (CONTROLLER_UP, CONTROLLER_RESET):
+            if t is None:
+                self.vcu.reset()  # vcu_init: the in-process controller starts afresh
+            else:
+                if event == CONTROLLER_RESET:
+                    t.controller_down()
+                t.controller_up()
+            self.controller_running = True
+            self.monitor.controller_started()
+
+    def step(self, t: float, acc: float, cmd: Commands) -> tuple[int, int, float]:
+        """One 10 ms slot. Fills `cmd` with what the actuator nodes act on in it (the
+        commands received in the previous slot, unless timed out)."""
+        k = self._k
+        self._k += 1
+        self._acc[0] = acc
+        inj = self.injector
+        if inj is not None:
+            for event in inj.events(k):
+                self._event(event)
+        block = self._build(k * 10) if self.rig_running else []
+        if inj is not None:
+            block = inj.frames(k, block)
+        self.view.update(k, block, trusted=inj is None)
+        stats = self.stats
+        stats.new_slot(t)
         if self.transport is None:
+            rows = stats.rows
             rows.extend((t, 0, fid, data) for fid, data in block)
-            self.vcu.rx_frames(block)
-            tx = self.vcu.task_10ms_batch()
-            rows.extend((t, 1, fid, data) for fid, data in tx)
+            if self.controller_running:
+                self.vcu.rx_frames(block)
+                tx = self.vcu.task_10ms_batch()
+                rows.extend((t, 1, fid, data) for fid, data in tx)
+            else:
+                tx = []
         else:
-            tx = self.transport.exchange(self._k - 1, block)
-        # Sample and hold: what the plant acts on now is what arrived last slot.
-        pend = self.pending
-        cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm = pend.tm_trq_Nm, pend.isg_trq_Nm, pend.eng_trq_Nm
-        cmd.eng_spd_req_rpm, cmd.brk_wheel_Nm = pend.eng_spd_req_rpm, pend.brk_wheel_Nm
-        cmd.eng_on, cmd.clutch = pend.eng_on, pend.clutch
-        for fid, data in tx:
-            if fid not in self._by_id:
-                continue
-            d = self._decode(fid, data)
-            if fid == 0x100:
-                pend.tm_trq_Nm = d["tm_trq_req_dNm"]
-                pend.isg_trq_Nm = d["isg_trq_req_dNm"]
-                pend.eng_trq_Nm = d["eng_trq_req_dNm"]
-                pend.eng_on = bool(d["eng_on_req"])
-                pend.clutch = bool(d["clutch_req"])
-            elif fid == 0x101:
-                pend.brk_wheel_Nm = d["brk_fric_req_daNm"]
-                pend.eng_spd_req_rpm = d["eng_spd_req_rpm"]
-                self.modes = (int(d["energy_mode"]), int(d["work_mode"]), self.modes[2])
-            elif fid == 0x300:
-                self.modes = (self.modes[0], self.modes[1], d["td_dNm"])
+            try:
+                tx = self.transport.exchange(k, block)
+            except ControllerLostError as exc:  # the rig runs on without it (pyhil.runner)
+                self.lost = exc
+                self.controller_running = False
+                tx = []
+        nodes = self.nodes
+        nodes.apply(k, cmd)
+        if self.lost is not None and self.lost_zero_ms is None and applied_zero(cmd):
+            self.lost_zero_ms = nodes.age_ms(k)
+        sample = self._take(k, tx)
+        self.monitor.check(k, sample)
+        rec = self.recorder
+        if rec is not None:
+            view = self.view
+            rec.step(k, sample, cmd, view.pedal_new and view.acc_pml <= self.monitor.lim.deadband_pml)
+            if self.transport is None and self.controller_running:
+                rec.flags(k, self.vcu.last_outputs().fault_flags)
         return self.modes
+
+    def _take(self, k: int, tx: list[tuple[int, bytes]]) -> CommandSample | None:
+        """The controller's frames of slot k: to the nodes, and as the task's commands."""
+        nodes = self.nodes
+        pt = aux = None
+        for fid, data in tx:
+            if fid == PTCMD_ID:
+                pt = self._decode(fid, data)
+                nodes.take_ptcmd(k, data, pt)
+            elif fid == AUXCMD_ID:
+                aux = self._decode(fid, data)
+                if nodes.take_auxcmd(k, data, aux):
+                    self.modes = (aux["energy_mode"], aux["work_mode"], self.modes[2])
+            elif fid == STATUS_ID:
+                d = self._decode(fid, data)
+                self.modes = (self.modes[0], self.modes[1], d["td_dNm"])
+                self.status_flags = d["fault_flags"]
+                if self.recorder is not None and self.transport is not None:
+                    # Over CAN VCU_Status follows the step's VCU_AuxCmd and is read with
+                    # the next step's replies: it tells the state of task k - 1.
+                    self.recorder.flags(k - 1, self.status_flags)
+        if pt is None:
+            return None
+        return CommandSample(pt["tm_trq_req_dNm"], pt["isg_trq_req_dNm"], pt["eng_trq_req_dNm"],
+                             pt["eng_on_req"] != 0, pt["clutch_req"] != 0,
+                             None if aux is None else aux["brk_fric_req_daNm"])
+
+    def fault_flags(self) -> int:
+        """The controller's fault flags as the rig knows them now: read from the
+        in-process controller, or the latest VCU_Status over CAN."""
+        if self.transport is None and self.controller_running:
+            return self.vcu.last_outputs().fault_flags
+        return self.status_flags
 
     def _decode(self, fid: int, data: bytes) -> dict:
         """cantools decodes; a payload equal but for counter and checksum reuses it."""
