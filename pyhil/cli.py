@@ -46,6 +46,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     result = loop.run(args.out, progress)
     bar.close()
     s = result.summary
+    if s.get("fault_verdicts") is not None:
+        from .faultreport import verdict_lines
+
+        print("\n".join(verdict_lines(s)))
+    elif s["safety_violations"]:
+        from .faultreport import safety_line
+
+        print(safety_line(s))
     if not s["complete"]:
         print(f"interrupted at {s['sim_s']} s: partial trace and summary (complete=false) in {args.out}")
     report = None if args.no_report else write_report(args.out)
@@ -54,6 +62,35 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{len(s['mode_switches'])} energy-mode switches, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
     print(f"wrote {args.out}/summary.json, trace.csv" + (f", {report}" if report else ""))
     return 0 if s["complete"] else 130
+
+
+def cmd_faults(args: argparse.Namespace) -> int:
+    """Run fault scenarios; one line each, the checks of those that fail; exit 1 if any does."""
+    from .faultreport import verdict_lines
+    from .runner import Loop
+    from .scenario import load_scenario
+
+    paths = []
+    for p in args.paths:
+        paths += sorted(p.glob("*.toml")) if p.is_dir() else [p]
+    if not paths:
+        raise ValueError(f"no scenario files in {', '.join(map(str, args.paths))}")
+    scenarios = [load_scenario(p) for p in paths]  # all checked before any runs
+    failed = 0
+    for path, sc in zip(paths, scenarios, strict=True):
+        if not sc.faults:
+            raise ValueError(f"{path}: no [[fault]] tables")
+        s = Loop(sc, args.bus or sc.bus).run(args.out / path.stem).summary
+        ok = s.get("faults_pass", False)
+        failed += not ok
+        n = len(s["fault_verdicts"])
+        good = sum(v["pass"] for v in s["fault_verdicts"])
+        print(f"{'PASS' if ok else 'FAIL'} {path.stem}: {good}/{n} faults as expected, "
+              f"{s['safety_violations']} safety violations")
+        if not ok or args.verbose:
+            print("\n".join("    " + x for x in verdict_lines(s)))
+    print(f"{len(paths) - failed}/{len(paths)} fault scenarios pass; summaries in {args.out}")
+    return 1 if failed else 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,12 +113,20 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("demo", help="scripted drive through every energy and work mode")
     d.add_argument("--record", type=Path, help="write the raw input vectors (CSV) here")
     d.add_argument("--outputs", type=Path, help="write the raw outputs (CSV) here")
+    f = sub.add_parser("faults", help="run fault scenarios (scenarios/faults) and check what each expects")
+    f.add_argument("paths", type=Path, nargs="*", default=[Path("scenarios/faults")],
+                   help="scenario files or directories (default scenarios/faults)")
+    f.add_argument("--bus", help="sim (default: the scenario's), or a python-can INTERFACE:CHANNEL")
+    f.add_argument("--out", type=Path, default=Path("results/faults"))
+    f.add_argument("--verbose", action="store_true", help="every check, also of passing scenarios")
     b = sub.add_parser("busload", help="worst-case periodic bus load of a DBC")
     b.add_argument("--dbc", type=Path, default=None)
     args = ap.parse_args(argv)
     try:
         if args.cmd == "run":
             return cmd_run(args)
+        if args.cmd == "faults":
+            return cmd_faults(args)
         if args.cmd == "compare":
             from .compare import compare, print_table
 

@@ -12,10 +12,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .faultreport import markdown as fault_markdown
 from .maps import load_engine, optimal_area
 from .params import Params
 
 MODE_LEVEL = {"EV": 1, "CS": 2, "CD": 3}  # the paper's Fig. 18 numbering
+# Summary entries with sections of their own rather than a table row.
+STRUCTURED = {"mode_switches", "safety_violations_by_rule", "safety_first_violations", "fault_verdicts",
+              "controller_lost"}
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
@@ -118,13 +122,14 @@ def write_report(out_dir: Path) -> Path:
         lines += ["**Incomplete run (interrupted): figures cover the part that ran.**", ""]
     lines += ["| quantity | value |", "|---|---|"]
     for key, value in summary.items():
-        if key != "mode_switches":
+        if key not in STRUCTURED:
             lines.append(f"| {key} | {value} |")
     sw = summary["mode_switches"]
     lines += ["", f"Energy-mode switches: {len(sw)}"]
     lines += [f"- {s['t_s']:.1f} s: {s['from']} -> {s['to']}" for s in sw[:40]]
     if len(sw) > 40:
         lines.append(f"- ... {len(sw) - 40} more in summary.json")
+    lines += ["", *fault_markdown(summary)]
     if bus:
         lines += ["", "## Bus statistics", "",
                   f"{bus['frames_per_s_avg']:.0f} frames/s, load avg {bus['load_avg_pct']} %, "
