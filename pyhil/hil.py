@@ -6,8 +6,11 @@ Checks, each written to hil_checks.json and hil_report.md:
 1. lockstep: the scenario closed-loop against the controller program (build/host/vcu)
    on the interface, with unknown-ID, wrong-length and bad-checksum frames injected;
    it must agree with the in-process `sim` run of the same scenario exactly;
-2. controller death: the controller is killed mid-run; the rig must stop with a clear
-   error within 100 ms and keep its trace and frame log;
+2. controller death: the controller is killed (SIGKILL) mid-run; the rig must notice
+   it from the process (not from a timeout), stop with a clear error and keep its trace
+   and frame log, and its actuator nodes must have zeroed their torque within their
+   command timeout. How soon it noticed is measured (noticed_after_ms), not judged: a
+   loaded machine may be slow, which is no failure;
 3. realtime: the controller on its own clock; its 10 ms period error (p50/p99/max) and
    overruns as it reports them; when the rig stops sending, its commands must go to
    the safe state (no torque) within the RX timeouts.
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import can
 
-from .canrig import VCU_PROGRAM, CanRigError, open_bus
+from .canrig import CanRigError, ControllerLostError, open_bus, start_controller
 from .compare import compare
 from .frames import FrameCodec
 from .runner import Loop
@@ -86,24 +89,27 @@ def check_controller_death(sc, iface: str, out: Path) -> dict:
         return []
 
     loop.inject = killer
-    err, noticed_ms = "", float("nan")
+    err, noticed_ms, from_process = "", float("nan"), False
     try:
         loop.run(out / "death")
     except CanRigError as exc:
         err = str(exc)
+        from_process = isinstance(exc, ControllerLostError)
         noticed_ms = (exc.t_monotonic - holder["t_kill"]) * 1000.0
     kept = all((out / "death" / f).is_file() and (out / "death" / f).stat().st_size > 0
                for f in ("trace.csv", "frames.log", "summary.json"))
-    return {"pass": bool(err) and noticed_ms <= 100.0 and kept, "error": err,
-            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept}
+    lost = json.loads((out / "death" / "summary.json").read_text()).get("controller_lost", {}) if kept else {}
+    zero_ms = lost.get("plant_torque_zero_after_ms")
+    zeroed = zero_ms is not None and zero_ms <= lost["command_timeout_ms"]
+    return {"pass": from_process and kept and zeroed, "error": err, "noticed_from_process": from_process,
+            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept,
+            "plant_torque_zero_after_ms": zero_ms, "command_timeout_ms": lost.get("command_timeout_ms")}
 
 
 def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     """Controller on its own clock; the rig feeds a healthy 20 km/h drive, then goes
     silent; the controller must fall back to the safe state."""
-    proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", iface, "--clock", "realtime", "--quiet"],
-                            stderr=subprocess.PIPE, text=True)
-    time.sleep(0.2)
+    proc = start_controller(iface, "realtime")
     codec = FrameCodec()
     rig = open_bus("socketcan", iface, 500_000)
     seen: list[dict] = []  # decoded controller commands, with "t" since the start
@@ -130,9 +136,9 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
                 seen.append({"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))})
     finally:
         proc.send_signal(signal.SIGTERM)
-        _, report = proc.communicate(timeout=5.0)
+        _, report = proc.communicate(timeout=10.0)
         rig.shutdown()
-    report = report.strip()
+    report = report.decode(errors="replace").strip()
     stats = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
     driving = [d for d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
     after = [d for d in seen if d["t"] > seconds + 0.3]
@@ -196,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
           f"max velocity difference to sim {ls['table3_vs_sim']['max_err_mps']:.4f} m/s); "
           f"controller death {'PASS' if checks['controller_death']['pass'] else 'FAIL'} "
-          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms); "
+          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms, torque zero after "
+          f"{checks['controller_death']['plant_torque_zero_after_ms']} ms); "
           f"realtime {'PASS' if rt['pass'] else 'FAIL'} (period error p50 {rt['period_err_p50_us']} us, "
           f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']})")
     print(f"hil: report {report}")

@@ -191,7 +191,7 @@ class Loop:
                         coast_to = k + int(simbus.nodes.timeout_ms / 10) + COAST_EXTRA_STEPS
                 p.step(cmd, DT_S)
                 stats.step(t, v_ref, modes)
-                if k % every == 0:
+                if k % every == 0 or lost is not None:  # after a controller death: every step
                     flags = o.fault_flags if simbus is None else simbus.fault_flags()
                     trace.row(stats.trace_row(t, v_ref, modes, acc, flags))
                 if progress is not None and k % 100 == 0:
