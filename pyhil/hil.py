@@ -13,7 +13,10 @@ Checks, each written to hil_checks.json and hil_report.md:
    loaded machine may be slow, which is no failure;
 3. realtime: the controller on its own clock; its 10 ms period error (p50/p99/max) and
    overruns as it reports them; when the rig stops sending, its commands must go to
-   the safe state (no torque) within the RX timeouts.
+   the safe state (no torque) within the RX timeouts;
+4. faults: a fault scenario with controller restarts (the vcu process killed and
+   started again, once at once and once after 300 ms down) must give the in-process
+   `sim` run, and the actuator nodes must zero their torque while it is down.
 """
 
 from __future__ import annotations
@@ -37,7 +40,12 @@ from .scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENARIO = ROOT / "scenarios" / "hil_regression.toml"
+FAULT_SCENARIO = ROOT / "scenarios" / "faults" / "controller_restart.toml"
+# Fault verdicts read flags: in-process every task, over CAN from VCU_Status (100 ms).
+FLAG_DEPENDENT = {"fault_verdicts", "faults_pass"}
+COMMAND_CHECKS = ("reaction", "plant_torque_zero", "tolerated", "release", "drive_resumes")
 VOLATILE = {"wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct", "controller_report", "error_frames"}
+CHECKS = ("lockstep", "controller_death", "realtime", "faults")
 
 
 def garbage(seed: int = 7):
@@ -159,9 +167,26 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     }
 
 
+def check_faults(bus: str, out: Path, path: Path = FAULT_SCENARIO) -> dict:
+    """`bus`: socketcan:IFACE here (the tests use virtual:NAME)."""
+    sc = load_scenario(path)
+    sim = Loop(sc, "sim").run(out / "faults_sim").summary
+    hil = Loop(sc, bus).run(out / "faults").summary
+    diffs = {k: (sim[k], hil.get(k)) for k in sim
+             if k not in VOLATILE | FLAG_DEPENDENT and sim[k] != hil.get(k)}
+    same_checks = all(vh["checks"].get(c) == vs["checks"].get(c)
+                      for vs, vh in zip(sim["fault_verdicts"], hil["fault_verdicts"], strict=True)
+                      for c in COMMAND_CHECKS)
+    zeroed = [v["checks"]["plant_torque_zero"] for v in hil["fault_verdicts"] if "plant_torque_zero" in v["checks"]]
+    return {"pass": hil["complete"] and not diffs and same_checks and bool(zeroed) and all(z["pass"] for z in zeroed),
+            "scenario": sc.name, "differences_from_sim": diffs, "command_checks_as_in_sim": same_checks,
+            "plant_torque_zero": zeroed, "fault_verdicts": hil["fault_verdicts"],
+            "safety_violations_by_rule": hil["safety_violations_by_rule"]}
+
+
 def write_report(out: Path, checks: dict) -> Path:
     lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", ""]
-    for name in ("lockstep", "controller_death", "realtime"):
+    for name in CHECKS:
         c = checks[name]
         lines += [f"## {name}: {'PASS' if c['pass'] else 'FAIL'}", "", "```", json.dumps(c, indent=2), "```", ""]
     lines += ["Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
@@ -186,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         checks["controller_death"] = check_controller_death(sc, args.iface, args.out)
         print("hil: realtime clock ...", flush=True)
         checks["realtime"] = check_realtime(args.iface)
+        print(f"hil: fault scenario {FAULT_SCENARIO.name} (controller restarts) ...", flush=True)
+        checks["faults"] = check_faults(f"socketcan:{args.iface}", args.out)
     except (CanRigError, OSError, ValueError, subprocess.SubprocessError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2
@@ -197,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"hil: report: {exc}", file=sys.stderr)
     report = write_report(args.out, checks)
-    ok = all(checks[k]["pass"] for k in ("lockstep", "controller_death", "realtime"))
+    ok = all(checks[k]["pass"] for k in CHECKS)
     ls, rt = checks["lockstep"], checks["realtime"]
     print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
           f"max velocity difference to sim {ls['table3_vs_sim']['max_err_mps']:.4f} m/s); "
@@ -205,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
           f"(noticed after {checks['controller_death']['noticed_after_ms']} ms, torque zero after "
           f"{checks['controller_death']['plant_torque_zero_after_ms']} ms); "
           f"realtime {'PASS' if rt['pass'] else 'FAIL'} (period error p50 {rt['period_err_p50_us']} us, "
-          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']})")
+          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']}); "
+          f"faults {'PASS' if checks['faults']['pass'] else 'FAIL'}")
     print(f"hil: report {report}")
     return 0 if ok else 1
 

@@ -226,7 +226,8 @@ class SimBus:
                     self.modes = (aux["energy_mode"], aux["work_mode"], self.modes[2])
             elif fid == STATUS_ID:
                 d = self._decode(fid, data)
-                self.modes = (self.modes[0], self.modes[1], d["td_dNm"])
+                # The demand: td_dNm (0.1 Nm raw) in this DBC, td_Nm in the safety layer's.
+                self.modes = (self.modes[0], self.modes[1], d["td_dNm"] if "td_dNm" in d else d["td_Nm"])
                 self.status_flags = d["fault_flags"]
                 if self.recorder is not None and self.transport is not None:
                     # Over CAN VCU_Status follows the step's VCU_AuxCmd and is read with

@@ -18,13 +18,22 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.binding import load_library
+from pyhil.binding import BindingError, load_library
 from pyhil.runner import Loop
 from pyhil.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((ROOT / "scenarios" / "faults").glob("*.toml"))
-SAFETY_CORE = hasattr(load_library(), "vcu_calib_check")
+
+
+def _safety_core() -> bool:
+    try:
+        return hasattr(load_library(), "vcu_calib_check")
+    except BindingError:
+        return False  # not built: the lib fixture reports it
+
+
+SAFETY_CORE = _safety_core()
 NEW_FLAGS = {"TORQUE_MON", "ENG_SPEED_IMPLAUSIBLE", "ACC_RANGE", "DRIVER_RELEASE", "SAFETY_CLAMP"}
 CORE_RULES = {"R1_brake", "R1_friction", "R2_regen_direction", "R2_clutch_speed", "R2_engine_speed",
               "R3_accelerator_range", "R4_driver_release"}
@@ -126,7 +135,7 @@ def test_every_kind_has_a_scenario():
         assert all(not f.expect.empty for f in sc.faults), f"{p.name}: every fault states what must happen"
 
 
-VIRTUAL = ["silence_tmc", "controller_stop", "controller_restart", "rig_restart", "counter_jump"]
+VIRTUAL = ["silence_tmc", "controller_stop", "rig_restart", "counter_jump"]  # restarts: the hil test below
 FLAG_DEPENDENT = {"fault_verdicts", "faults_pass", "wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct",
                   "controller_report", "error_frames"}
 
@@ -146,3 +155,12 @@ def test_fault_scenario_over_virtual_bus(name, run):
                 assert c["latency_ms"] >= vs["checks"][check]["latency_ms"], "never earlier than in-process"
             if check in ("reaction", "plant_torque_zero", "tolerated", "release", "drive_resumes"):
                 assert c == vs["checks"][check], f"{check}: from commands, not flags: identical"
+
+
+def test_hil_fault_check_on_the_virtual_bus(tmp_path):
+    """`make hil`'s fault check (the vcu process restarted), here with the virtual node."""
+    from pyhil.hil import check_faults
+
+    c = check_faults("virtual:hil_faults", tmp_path)
+    assert c["pass"], c
+    assert c["plant_torque_zero"][0]["latency_ms"] == 50
