@@ -240,3 +240,18 @@ def test_controller_and_rig_events():
     events = {k: inj.events(k) for k in range(1000) if inj.events(k)}
     assert events == {100: [CONTROLLER_RESET], 200: [CONTROLLER_DOWN], 230: [CONTROLLER_UP],
                       300: [RIG_DOWN], 350: [RIG_UP], 500: [CONTROLLER_DOWN]}
+
+
+def test_every_kind_field_and_rule_documented():
+    from pyhil.faultspec import EXPECT, KINDS
+
+    doc = (ROOT / "docs" / "faults.md").read_text()
+    section = doc[doc.index("## Fault injection from scenarios"):]
+    rules = ("R1_brake", "R1_friction", "R2_regen_direction", "R2_clutch_speed", "R2_engine_speed",
+             "R3_accelerator_range", "R4_driver_release", "R5_tm_limit", "R5_isg_limit", "R5_engine_limit",
+             "R5_battery_power")
+    params = {p for kind in KINDS.values() for p in kind}
+    missing = [x for x in (*KINDS, *EXPECT, *params, *rules) if f"`{x}`" not in section]
+    assert not missing
+    for p in sorted((ROOT / "scenarios" / "faults").glob("*.toml")):
+        assert f"`{p.stem}`" in section, p.name
