@@ -120,7 +120,8 @@ static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t a
             vcu_muldiv(vcu_max_i32(vcu_abs_i32(lo), vcu_abs_i32(hi)), cal->trq_mon_tol_pct, 100);
         const uint8_t off = (uint8_t)((act_dNm < (lo - tol)) || (act_dNm > (hi + tol)));
         if (off != 0u) {
-            *run = (*run < UINT8_MAX) ? (uint8_t)(*run + 1u) : *run;
+            /* Capped at the threshold: recovery takes as long as detection. */
+            *run = (*run < cal->trq_mon_steps) ? (uint8_t)(*run + 1u) : *run;
         } else if (*run > 0u) {
             *run = (uint8_t)(*run - 1u);
         } else {
@@ -157,7 +158,9 @@ static void monitor_engine_speed(vcu_safety_t *s, const vcu_calib_t *cal, const 
     if ((s->clutch_prev != 0u) && (s->clutch_steps >= HIST_LEN) && (has(in, VCU_SRC_ENG) != 0u)) {
         const int32_t diff = vcu_abs_i32((int32_t)in->eng_spd_rpm - in->tm_spd_rpm);
         if (diff > (int32_t)cal->eng_spd_plaus_rpm) {
-            s->eng_spd_run = (s->eng_spd_run < UINT8_MAX) ? (uint8_t)(s->eng_spd_run + 1u) : s->eng_spd_run;
+            /* Capped at the threshold: recovery takes as long as detection. */
+            s->eng_spd_run =
+                (s->eng_spd_run < cal->eng_spd_plaus_steps) ? (uint8_t)(s->eng_spd_run + 1u) : s->eng_spd_run;
         } else if (s->eng_spd_run > 0u) {
             s->eng_spd_run = (uint8_t)(s->eng_spd_run - 1u);
         } else {
