@@ -246,11 +246,12 @@ uint32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n)
     if ((v == NULL) || (hits == NULL)) {
         return 0u;
     }
-    const uint32_t m = (n < VCU_SAFETY_RULES) ? n : VCU_SAFETY_RULES;
-    for (uint32_t i = 0u; i < m; i++) {
+    uint32_t i = 0u;
+    while ((i < n) && (i < VCU_SAFETY_RULES)) {
         hits[i] = v->safety.hits[i];
+        i++;
     }
-    return m;
+    return i;
 }
 
 uint32_t vcu_sizeof_ctx(void)
