@@ -6,11 +6,17 @@ Checks, each written to hil_checks.json and hil_report.md:
 1. lockstep: the scenario closed-loop against the controller program (build/host/vcu)
    on the interface, with unknown-ID, wrong-length and bad-checksum frames injected;
    it must agree with the in-process `sim` run of the same scenario exactly;
-2. controller death: the controller is killed mid-run; the rig must stop with a clear
-   error within 100 ms and keep its trace and frame log;
+2. controller death: the controller is killed (SIGKILL) mid-run; the rig must notice
+   it from the process (not from a timeout), stop with a clear error and keep its trace
+   and frame log, and its actuator nodes must have zeroed their torque within their
+   command timeout. How soon it noticed is measured (noticed_after_ms), not judged: a
+   loaded machine may be slow, which is no failure;
 3. realtime: the controller on its own clock; its 10 ms period error (p50/p99/max) and
    overruns as it reports them; when the rig stops sending, its commands must go to
-   the safe state (no torque) within the RX timeouts.
+   the safe state (no torque) within the RX timeouts;
+4. faults: a fault scenario with controller restarts (the vcu process killed and
+   started again, once at once and once after 300 ms down) must give the in-process
+   `sim` run, and the actuator nodes must zero their torque while it is down.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from pathlib import Path
 
 import can
 
-from .canrig import VCU_PROGRAM, CanRigError, open_bus
+from .canrig import CanRigError, ControllerLostError, open_bus, start_controller
 from .compare import compare
 from .frames import FrameCodec
 from .runner import Loop
@@ -34,7 +40,12 @@ from .scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENARIO = ROOT / "scenarios" / "hil_regression.toml"
+FAULT_SCENARIO = ROOT / "scenarios" / "faults" / "controller_restart.toml"
+# Fault verdicts read flags: in-process every task, over CAN from VCU_Status (100 ms).
+FLAG_DEPENDENT = {"fault_verdicts", "faults_pass"}
+COMMAND_CHECKS = ("reaction", "plant_torque_zero", "tolerated", "release", "drive_resumes")
 VOLATILE = {"wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct", "controller_report", "error_frames"}
+CHECKS = ("lockstep", "controller_death", "realtime", "faults")
 
 
 def garbage(seed: int = 7):
@@ -86,24 +97,27 @@ def check_controller_death(sc, iface: str, out: Path) -> dict:
         return []
 
     loop.inject = killer
-    err, noticed_ms = "", float("nan")
+    err, noticed_ms, from_process = "", float("nan"), False
     try:
         loop.run(out / "death")
     except CanRigError as exc:
         err = str(exc)
+        from_process = isinstance(exc, ControllerLostError)
         noticed_ms = (exc.t_monotonic - holder["t_kill"]) * 1000.0
     kept = all((out / "death" / f).is_file() and (out / "death" / f).stat().st_size > 0
                for f in ("trace.csv", "frames.log", "summary.json"))
-    return {"pass": bool(err) and noticed_ms <= 100.0 and kept, "error": err,
-            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept}
+    lost = json.loads((out / "death" / "summary.json").read_text()).get("controller_lost", {}) if kept else {}
+    zero_ms = lost.get("plant_torque_zero_after_ms")
+    zeroed = zero_ms is not None and zero_ms <= lost["command_timeout_ms"]
+    return {"pass": from_process and kept and zeroed, "error": err, "noticed_from_process": from_process,
+            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept,
+            "plant_torque_zero_after_ms": zero_ms, "command_timeout_ms": lost.get("command_timeout_ms")}
 
 
 def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     """Controller on its own clock; the rig feeds a healthy 20 km/h drive, then goes
     silent; the controller must fall back to the safe state."""
-    proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", iface, "--clock", "realtime", "--quiet"],
-                            stderr=subprocess.PIPE, text=True)
-    time.sleep(0.2)
+    proc = start_controller(iface, "realtime")
     codec = FrameCodec()
     rig = open_bus("socketcan", iface, 500_000)
     seen: list[dict] = []  # decoded controller commands, with "t" since the start
@@ -130,9 +144,9 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
                 seen.append({"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))})
     finally:
         proc.send_signal(signal.SIGTERM)
-        _, report = proc.communicate(timeout=5.0)
+        _, report = proc.communicate(timeout=10.0)
         rig.shutdown()
-    report = report.strip()
+    report = report.decode(errors="replace").strip()
     stats = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
     driving = [d for d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
     after = [d for d in seen if d["t"] > seconds + 0.3]
@@ -153,9 +167,26 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     }
 
 
+def check_faults(bus: str, out: Path, path: Path = FAULT_SCENARIO) -> dict:
+    """`bus`: socketcan:IFACE here (the tests use virtual:NAME)."""
+    sc = load_scenario(path)
+    sim = Loop(sc, "sim").run(out / "faults_sim").summary
+    hil = Loop(sc, bus).run(out / "faults").summary
+    diffs = {k: (sim[k], hil.get(k)) for k in sim
+             if k not in VOLATILE | FLAG_DEPENDENT and sim[k] != hil.get(k)}
+    same_checks = all(vh["checks"].get(c) == vs["checks"].get(c)
+                      for vs, vh in zip(sim["fault_verdicts"], hil["fault_verdicts"], strict=True)
+                      for c in COMMAND_CHECKS)
+    zeroed = [v["checks"]["plant_torque_zero"] for v in hil["fault_verdicts"] if "plant_torque_zero" in v["checks"]]
+    return {"pass": hil["complete"] and not diffs and same_checks and bool(zeroed) and all(z["pass"] for z in zeroed),
+            "scenario": sc.name, "differences_from_sim": diffs, "command_checks_as_in_sim": same_checks,
+            "plant_torque_zero": zeroed, "fault_verdicts": hil["fault_verdicts"],
+            "safety_violations_by_rule": hil["safety_violations_by_rule"]}
+
+
 def write_report(out: Path, checks: dict) -> Path:
     lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", ""]
-    for name in ("lockstep", "controller_death", "realtime"):
+    for name in CHECKS:
         c = checks[name]
         lines += [f"## {name}: {'PASS' if c['pass'] else 'FAIL'}", "", "```", json.dumps(c, indent=2), "```", ""]
     lines += ["Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
@@ -180,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         checks["controller_death"] = check_controller_death(sc, args.iface, args.out)
         print("hil: realtime clock ...", flush=True)
         checks["realtime"] = check_realtime(args.iface)
+        print(f"hil: fault scenario {FAULT_SCENARIO.name} (controller restarts) ...", flush=True)
+        checks["faults"] = check_faults(f"socketcan:{args.iface}", args.out)
     except (CanRigError, OSError, ValueError, subprocess.SubprocessError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2
@@ -191,14 +224,16 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"hil: report: {exc}", file=sys.stderr)
     report = write_report(args.out, checks)
-    ok = all(checks[k]["pass"] for k in ("lockstep", "controller_death", "realtime"))
+    ok = all(checks[k]["pass"] for k in CHECKS)
     ls, rt = checks["lockstep"], checks["realtime"]
     print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
           f"max velocity difference to sim {ls['table3_vs_sim']['max_err_mps']:.4f} m/s); "
           f"controller death {'PASS' if checks['controller_death']['pass'] else 'FAIL'} "
-          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms); "
+          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms, torque zero after "
+          f"{checks['controller_death']['plant_torque_zero_after_ms']} ms); "
           f"realtime {'PASS' if rt['pass'] else 'FAIL'} (period error p50 {rt['period_err_p50_us']} us, "
-          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']})")
+          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']}); "
+          f"faults {'PASS' if checks['faults']['pass'] else 'FAIL'}")
     print(f"hil: report {report}")
     return 0 if ok else 1
 

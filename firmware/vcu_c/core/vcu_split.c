@@ -162,19 +162,22 @@ static void drive_series(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_s
  * friction brakes the rest. */
 static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
-    const int32_t demand = -in->td_dNm;
+    const int32_t demand = vcu_neg_sat(in->td_dNm);
     int32_t regen = 0;
     if ((in->energy_mode != (uint8_t)VCU_EM_EV) && (in->v_c01kmh > cal->regen_v_min_c01kmh)) {
         regen = demand;
         if (in->v_c01kmh < cal->regen_v_full_c01kmh) {
-            regen = vcu_muldiv(regen, (int32_t)in->v_c01kmh - cal->regen_v_min_c01kmh,
-                               (int32_t)cal->regen_v_full_c01kmh - cal->regen_v_min_c01kmh);
+            regen = vcu_muldiv(regen, (int32_t)in->v_c01kmh - (int32_t)cal->regen_v_min_c01kmh,
+                               (int32_t)cal->regen_v_full_c01kmh - (int32_t)cal->regen_v_min_c01kmh);
         }
         if (in->brk_pml >= cal->regen_pedal_fade_end_pml) {
             regen = 0;
         } else if (in->brk_pml > cal->regen_pedal_fade_start_pml) {
-            regen = vcu_muldiv(regen, (int32_t)cal->regen_pedal_fade_end_pml - in->brk_pml,
-                               (int32_t)cal->regen_pedal_fade_end_pml - cal->regen_pedal_fade_start_pml);
+            regen =
+                vcu_muldiv(regen, (int32_t)cal->regen_pedal_fade_end_pml - (int32_t)in->brk_pml,
+                           (int32_t)cal->regen_pedal_fade_end_pml - (int32_t)cal->regen_pedal_fade_start_pml);
+        } else {
+            /* light braking: the full regenerative share */
         }
         const int32_t cap = vcu_min_i32(tm_cap_dNm(in, in->tm_gen_max_dNm), cal->regen_trq_max_dNm);
         regen = vcu_min_i32(regen, trq_for_charge_dNm(in->p_chg_max_W, in->shaft_rpm, cap, cal));
@@ -189,11 +192,24 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
     }
 }
 
+/* Series with the engine not yet turning at its minimum speed: the ISG spins it up to
+ * the set-point first (eng_on, no fuel), the drive motor runs on the battery alone. */
+static void series_start(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
+{
+    const int32_t spd = out->apu_spd_rpm;
+    *out = (vcu_split_t){0};
+    drive_electric(in, cal, out);
+    out->apu_spd_rpm = spd;
+    out->eng_on = 1u;
+}
+
 void vcu_split(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *out)
 {
     *out = (vcu_split_t){0};
+    /* The engine takes torque only once the ECU confirms it turns fast enough. */
+    const uint8_t eng_turning = (uint8_t)(in->eng_rpm >= cal->eng_spd_min_rpm);
     const uint8_t engine_on_shaft = (uint8_t)((in->clutch_closed != 0u) && (in->engine_allowed != 0u) &&
-                                              (vcu_abs_i32(in->shaft_rpm) >= cal->eng_spd_min_rpm));
+                                              (in->shaft_rpm >= cal->eng_spd_min_rpm) && (eng_turning != 0u));
     if (in->td_dNm < 0) {
         brake(in, cal, out);
     } else if (in->energy_mode == (uint8_t)VCU_EM_EV) {
@@ -212,8 +228,11 @@ void vcu_split(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t *ou
         }
     } else if ((in->clutch_closed == 0u) && (in->engine_allowed != 0u)) {
         drive_series(in, cal, out);
+        if ((out->work_mode == (uint8_t)VCU_WM_SERIES) && (eng_turning == 0u)) {
+            series_start(in, cal, out);
+        }
     } else {
         drive_electric(in, cal, out);
     }
-    out->eng_on = (uint8_t)(out->eng_dNm > 0);
+    out->eng_on = (uint8_t)((out->eng_dNm > 0) || (out->eng_on != 0u));
 }
