@@ -22,9 +22,9 @@ RPM_PER_KMH = 30.47  # VCU_MAP_RPM_PER_KMH_X1000 / 1000
 
 
 def at(v_kmh: float, **kw: float) -> Inputs:
-    """Inputs at a vehicle speed, the shaft speeds consistent with it."""
-    n = v_kmh * RPM_PER_KMH
-    return Inputs(veh_spd_kmh=v_kmh, tm_spd_rpm=n, eng_spd_rpm=n, **kw)
+    """Inputs at a vehicle speed, the motor's speed consistent with it (the engine's:
+    the binding's ideal sensor)."""
+    return Inputs(veh_spd_kmh=v_kmh, tm_spd_rpm=v_kmh * RPM_PER_KMH, **kw)
 
 
 def start(vcu: Vcu, soc: float, v_kmh: float = 0.0, steps: int = 10) -> None:
@@ -83,9 +83,9 @@ def test_clutch_stays_closed_up_to_the_engine_maximum_speed(vcu):
     v_max = 2100 / RPM_PER_KMH
     start(vcu, 50.0, 50.0)
     assert enter(vcu, at(50.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
-    inp = Inputs(soc_pct=50, veh_spd_kmh=v_max, tm_spd_rpm=2100, eng_spd_rpm=2100, acc_pedal_pct=5)
+    inp = Inputs(soc_pct=50, veh_spd_kmh=v_max, tm_spd_rpm=2100, acc_pedal_pct=5)
     assert settle(vcu, inp, 3).clutch_closed
-    assert not settle(vcu, replace(inp, tm_spd_rpm=2101, eng_spd_rpm=2101), 3).clutch_closed
+    assert not settle(vcu, replace(inp, tm_spd_rpm=2101), 3).clutch_closed
 
 
 def test_pedals_at_the_deadband_give_no_demand(vcu):
@@ -245,7 +245,7 @@ def test_engine_joins_at_exactly_its_minimum_speed(vcu, area):
     assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
     for n, mode in ((1200, WM.ENGINE_DIRECT), (1199, WM.PURE_ELECTRIC)):
         td = 0.5 * (area.te_min(n) + area.te_max(n))
-        inp = Inputs(soc_pct=50, veh_spd_kmh=n / RPM_PER_KMH, tm_spd_rpm=n, eng_spd_rpm=n,
+        inp = Inputs(soc_pct=50, veh_spd_kmh=n / RPM_PER_KMH, tm_spd_rpm=n,
                      acc_pedal_pct=100 * td / area.tm.max_torque(n))
         o = settle(vcu, inp, 60)
         assert o.clutch_closed and o.work_mode == mode, n
@@ -263,11 +263,11 @@ def test_battery_power_limits_are_met_to_the_watt(vcu):
     n = 762
     v = n / RPM_PER_KMH  # 25 km/h: clutch open
     start(vcu, 50.0, v)
-    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, eng_spd_rpm=n, acc_pedal_pct=60,
+    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, acc_pedal_pct=60,
                           p_dis_max_kW=30.0))
     assert o.work_mode == WM.PURE_ELECTRIC and o.td_Nm > o.tm_trq_Nm + 50
     assert o.tm_trq_Nm == pytest.approx(trq_for_power_Nm((30000 - 3000) * 90 // 100, n), abs=0.15)
-    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, eng_spd_rpm=n, brk_pedal_pct=20,
+    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, brk_pedal_pct=20,
                           p_chg_max_kW=10.0))
     assert o.work_mode == WM.REGEN_LOW
     assert -o.tm_trq_Nm == pytest.approx(trq_for_power_Nm((10000 + 3000) * 100 // 90, n), abs=0.15)
@@ -279,7 +279,7 @@ def test_cs_charge_torque_is_the_charge_power(vcu, area):
     v, n = 50.0, 1523
     td = area.te_min(n) - 60.0  # below the area, td + t_chg inside it
     cs_at(vcu, 29.5, v)
-    o = enter(vcu, Inputs(soc_pct=29.5, veh_spd_kmh=v, tm_spd_rpm=n, eng_spd_rpm=n,
+    o = enter(vcu, Inputs(soc_pct=29.5, veh_spd_kmh=v, tm_spd_rpm=n,
                           acc_pedal_pct=100 * td / area.tm.max_torque(n)))
     assert o.work_mode == WM.ENGINE_DIRECT_CHARGE
     t_chg = trq_for_power_Nm(20000 * 100 // 90, n)
@@ -295,14 +295,19 @@ INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in
 def feed(vcu: Vcu, codec, t_ms: int, soc: float = 50.0, v: float = 0.0, acc: float = 0.0,
          charge: int = 0, skip: tuple[str, ...] = ()) -> list[tuple[int, bytes]]:
     """Every input frame due at t_ms (10 ms ones always, 20 ms ones every other), then
-    the 10 ms task; the frames the controller sends."""
+    the 10 ms task; the frames the controller sends. Ideal actuators: the machines report
+    the last commands as their actual torques, the engine turns with the shaft when the
+    clutch is closed, at the APU set-point when running alone."""
     n = round(v * RPM_PER_KMH)
+    last = vcu.last_outputs()
+    eng_n = n if last.clutch_closed else last.eng_spd_req_rpm if last.eng_on else 0
     frames = {
         "DRV_Pedal": {"acc_pedal_pml": acc, "brk_pedal_pml": 0, "charge_event": charge},
         "CHS_Speed": {"veh_spd_c01kmh": v},
-        "TMC_Status": {"tm_spd_rpm": n, "tm_fault": 0},
-        "ISG_Status": {},
-        "ECU_Status": {"eng_spd_rpm": n},
+        "TMC_Status": {"tm_spd_rpm": n, "tm_fault": 0, "tm_trq_act_dNm": last.tm_trq_Nm},
+        "ISG_Status": {"isg_trq_act_dNm": last.isg_trq_Nm},
+        "ECU_Status": {"eng_spd_rpm": eng_n, "eng_trq_act_dNm": last.eng_trq_Nm,
+                       "eng_running": int(last.eng_on)},
     }
     if t_ms % 20 == 0:
         frames |= {
@@ -331,7 +336,6 @@ def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
     vcu_e2e.c #20-#29). Clutch open and closed, engine off and on."""
     from pyhil.e2e import frame_checksum
 
-    names = {256: "VCU_PtCmd", 257: "VCU_AuxCmd", 768: "VCU_Status"}
     vcu = Vcu(lib)
     counters: dict[int, list[int]] = {256: [], 257: []}
     status_at = []
@@ -351,9 +355,11 @@ def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
                 counter = data[-2] >> 4
                 counters[fid].append(counter)
             sig = codec.decode(fid, data)
-            assert codec.encode(names[fid], sig, counter=counter) == (fid, data), names[fid]
+            name = codec.db.get_message_by_frame_id(fid).name
+            assert codec.encode(name, sig, counter=counter) == (fid, data), name
             if fid == 768:
-                assert sig["td_dNm"] == pytest.approx(out.td_Nm, abs=0.05)
+                td = sig["td_Nm"] if "td_Nm" in sig else sig["td_dNm"]  # the field's unit changed
+                assert td == pytest.approx(out.td_Nm, abs=1.0)
                 assert sig["fault_flags"] == out.fault_flags
         pt = codec.decode(256, dict(sent)[256])
         assert pt["tm_trq_req_dNm"] == pytest.approx(out.tm_trq_Nm, abs=0.05)
