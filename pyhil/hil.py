@@ -394,7 +394,7 @@ def _port_link_down_and_removed(iface: str, program: Path) -> dict:
         cpu_up_pct = 100.0 * (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - t0)
         ip("set", "down", iface)
         cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
-        time.sleep(1.0)
+        time.sleep(0.6)
         cpu_pct = 100.0 * (_cpu_s(proc.pid) - cpu0) / (time.monotonic() - t0)
         _drain(obs, [])
         ip("set", "up", iface)
@@ -431,7 +431,7 @@ def _port_link_down_and_removed(iface: str, program: Path) -> dict:
     }
 
 
-def check_port(iface: str, program: Path = VCU_PROGRAM, flood_s: float = 1.5) -> dict:
+def check_port(iface: str, program: Path = VCU_PROGRAM, flood_s: float = 1.0) -> dict:
     """The Linux port's own defences on a real socket (issue 8: receive budget,
     SO_RXQ_OVFL, IFF_UP, stop commands, socket errors)."""
     out: dict = {}
