@@ -383,3 +383,19 @@ def test_rx_frame_reports_rejections(lib):
 
 def test_raw_calib_mirror_matches(lib):
     assert C.sizeof(RawCalib) == lib.vcu_sizeof_calib()
+
+
+def test_motor_pushing_forward_while_rolling_back_respects_the_charge_limit(lib):
+    """Found by the frame fuzzer: rolling backwards with the accelerator pressed, the
+    motor's positive torque at negative speed generates; the battery rule trimmed only
+    negative torque, so the charge went past BMS_Limits."""
+    b = Bench(lib, soc=50.0, v=10.0, acc=0.0)
+    b.step(3)
+    b.override["TMC_Status"] = {"tm_spd_rpm": -round(VEH.shaft_rpm_from_kmh(10.0))}
+    b.override["BMS_Limits"] = {"p_dis_max_hW": 150.0, "p_chg_max_hW": 1.0}  # 1 kW charge allowed
+    b.set(acc=100.0)
+    o = b.step(30)
+    n = -VEH.shaft_rpm_from_kmh(10.0)
+    p_kW = o["tm_trq_req_dNm"] * n * 3.14159 / 30 / 1e3 * 0.9  # generating: negative
+    assert o["tm_trq_req_dNm"] > 0, "it still pushes forward"
+    assert p_kW >= -(1.0 + 3.0) - 0.5 - 0.03 * abs(p_kW), "charge within the limit plus the auxiliary load"

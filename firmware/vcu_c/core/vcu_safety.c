@@ -273,6 +273,13 @@ static void rule_limits(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outp
     cmd->eng_trq_dNm = (int16_t)vcu_clamp_i32(cmd->eng_trq_dNm, 0, vcu_lut(&vcu_map_eng_full, n_eng));
 }
 
+/* The torque with its sign, its magnitude at most mag_dNm (>= 0). */
+static int16_t trim_dNm(int16_t trq_dNm, int32_t mag_dNm)
+{
+    const int32_t mag = vcu_min_i32(vcu_abs_i32(trq_dNm), vcu_max_i32(mag_dNm, 0));
+    return (int16_t)((trq_dNm < 0) ? -mag : mag);
+}
+
 /* R7: the machines' electric power within the BMS limits (both 0 when the limits
  * frame is lost); drive motor first, then the ISG with the engine it balances. */
 static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd)
@@ -292,9 +299,9 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
     const int32_t tol_W =
         vcu_add_sat((int32_t)cal->bms_pwr_tol_hW * 100, vcu_muldiv(moved_W, cal->bms_pwr_tol_pct, 100));
     if (vcu_add_sat(p_tm, p_isg) > vcu_add_sat(dis_W, tol_W)) {
-        if (cmd->tm_trq_dNm > 0) {
+        if (p_tm > 0) {
             const int32_t room = vcu_sub_sat(dis_W, p_isg);
-            cmd->tm_trq_dNm = (int16_t)vcu_min_i32(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 0u, cal));
+            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 0u, cal));
         }
         if ((vcu_add_sat(elec_W(cmd->tm_trq_dNm, n_tm, cal), p_isg) > vcu_add_sat(dis_W, tol_W)) &&
             (cmd->isg_trq_dNm > 0)) {
@@ -303,10 +310,11 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
     }
     const int32_t p_tm2 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
     if (vcu_add_sat(p_tm2, p_isg) < -vcu_add_sat(chg_W, tol_W)) {
-        if (cmd->tm_trq_dNm < 0) {
-            /* Less regeneration; rule R2 then hands the difference to the friction brake. */
+        if (p_tm2 < 0) {
+            /* Less regeneration (also a motor pushing forward while the bus rolls back:
+             * that generates too); rule R2 hands lost braking to the friction brake. */
             const int32_t room = vcu_add_sat(chg_W, p_isg); /* p_isg < 0 when generating */
-            cmd->tm_trq_dNm = (int16_t)vcu_max_i32(cmd->tm_trq_dNm, -trq_for_elec_dNm(room, n_tm, 1u, cal));
+            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 1u, cal));
         }
         const int32_t p_tm3 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
         if ((vcu_add_sat(p_tm3, p_isg) < -vcu_add_sat(chg_W, tol_W)) && (cmd->isg_trq_dNm < 0)) {
