@@ -22,7 +22,7 @@ from collections.abc import Iterable
 from cantools.database.can import Database
 
 from .e2e import seal
-from .faultspec import CONTROLLER_KINDS, FaultSpec
+from .faultspec import FaultSpec
 
 STEP_MS = 10
 Frame = tuple[int, bytes]
@@ -164,7 +164,6 @@ class FaultInjector:
             elif f.kind == "rig_restart":
                 self._add(k0, RIG_DOWN)
                 self._add(k1, RIG_UP)
-        self.controller_faults = any(f.kind in CONTROLLER_KINDS for f in self.specs)
 
     def _add(self, k: int | None, event: str) -> None:
         if k is not None:

@@ -37,20 +37,15 @@ class CommandRx:
         # The checksum covers the identifier first: its CRC register after those two bytes.
         self._crc_id = crc8_j1850(bytes((frame_id & 0xFF, frame_id >> 8))) ^ 0xFF
         self.last_counter: int | None = None
-        self.rejected = 0
 
     def accept(self, data: bytes, resync: bool = False) -> bool:
         """True when the frame may be used. `resync`: the node has timed out, so the
         first authentic frame is taken whatever its counter."""
         if len(data) != self.dlc or data[-1] != crc8_j1850(data[:-1], self._crc_id):
-            self.rejected += 1
             return False
         counter = data[-2] >> 4
         last, self.last_counter = self.last_counter, counter
-        if last is None or resync or 1 <= ((counter - last) & 0x0F) <= self.max_step:
-            return True
-        self.rejected += 1
-        return False
+        return last is None or resync or 1 <= ((counter - last) & 0x0F) <= self.max_step
 
     def reset(self) -> None:
         self.last_counter = None
