@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -49,11 +49,12 @@ mcu-test: build cross ## the core on an emulated Cortex-M4 (QEMU mps2-an386), bi
 format: ## clang-format the firmware sources (.clang-format)
 	clang-format -i $(C_SOURCES)
 
-lint: setup ## ruff on Python; clang-format check and cppcheck on the firmware
-	$(VENV)/bin/ruff check pyhil tests
+lint: setup ## ruff on Python; clang-format, cppcheck and MISRA C:2012 (cppcheck's addon) on the firmware
+	$(VENV)/bin/ruff check pyhil tests firmware/tools
 	clang-format --dry-run --Werror $(C_SOURCES)
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
 	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
+	$(PY) firmware/tools/misra.py
 
 COVERAGE_MIN ?= 95
 COVERAGE_BRANCH_MIN ?= 85
@@ -88,6 +89,11 @@ paper: build ## the paper's runs (section 6) with reports in results/, and Table
 
 bench: build cross ## instructions per step (callgrind), rig speed per CCBC (ideal, sim), ARM sizes
 	$(PY) -m pyhil.bench
+
+MUTATION_MAX ?=
+
+mutation: setup ## mutation testing of strategy and safety code (tools/mutation.toml): score, survivors; MUTATION_MAX=N samples
+	$(PY) -m pyhil.mutation $(if $(MUTATION_MAX),--max $(MUTATION_MAX)) --out results/mutation
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf $(BUILD)

@@ -4,79 +4,9 @@ how fast, and the reaction seen in the frames the controller sends."""
 from __future__ import annotations
 
 import pytest
+from bench import VEH, Bench
 
 from pyhil.binding import EnergyMode, Fault, Vcu, WorkMode
-from pyhil.frames import FrameCodec
-from pyhil.params import Vehicle
-
-VEH = Vehicle()
-
-
-class Bench:
-    """The controller fed with every input frame each 10 ms (20 ms ones every other)."""
-
-    def __init__(self, lib, soc=50.0, v=50.0, acc=30.0, brk=0.0) -> None:
-        self.vcu = Vcu(lib)
-        self.codec = FrameCodec()
-        self.t_ms = 0
-        self.drop: set[str] = set()
-        self.override: dict[str, dict[str, float]] = {}
-        self.corrupt: set[str] = set()
-        self.freeze_counter: set[str] = set()
-        self.set(soc=soc, v=v, acc=acc, brk=brk)
-
-    def set(self, soc=None, v=None, acc=None, brk=None, tm_fault=0) -> None:
-        s = getattr(self, "state", {"soc": 50.0, "v": 50.0, "acc": 0.0, "brk": 0.0})
-        for k, val in (("soc", soc), ("v", v), ("acc", acc), ("brk", brk)):
-            if val is not None:
-                s[k] = val
-        s["tm_fault"] = tm_fault
-        self.state = s
-
-    def frames(self):
-        s = self.state
-        n = VEH.shaft_rpm_from_kmh(s["v"])
-        fast = {
-            "DRV_Pedal": {"acc_pedal_pml": s["acc"], "brk_pedal_pml": s["brk"]},
-            "CHS_Speed": {"veh_spd_c01kmh": s["v"]},
-            "TMC_Status": {"tm_spd_rpm": round(n), "tm_fault": s["tm_fault"]},
-            "ISG_Status": {},
-            "ECU_Status": {"eng_spd_rpm": round(n)},
-        }
-        slow = {
-            "TMC_Limits": {"tm_trq_mot_max_dNm": 2500, "tm_trq_gen_max_dNm": 2500},
-            "ISG_Limits": {"isg_trq_mot_max_dNm": 1000, "isg_trq_gen_max_dNm": 1000},
-            "BMS_Status": {"soc_c01pct": s["soc"], "pack_v_dV": 330},
-            "BMS_Limits": {"p_dis_max_hW": 150, "p_chg_max_hW": 100},
-        }
-        out = dict(fast)
-        if self.t_ms % 20 == 0:
-            out.update(slow)
-        return out
-
-    def step(self, n: int = 1):
-        sent = []
-        for _ in range(n):
-            for name, sig in self.frames().items():
-                if name in self.drop:
-                    continue
-                sig = {**sig, **self.override.get(name, {})}
-                counter = 7 if name in self.freeze_counter else None
-                fid, data = self.codec.encode(name, sig, counter=counter)
-                if name in self.corrupt:
-                    data = bytes([data[0] ^ 0x01]) + data[1:]
-                self.vcu.rx_frame(fid, data)
-            sent = self.vcu.task_10ms()
-            self.t_ms += 10
-        return self.decode(sent)
-
-    def decode(self, frames):
-        out = {}
-        for fid, data in frames:
-            out.update(self.codec.decode(fid, data))
-        out["faults"] = self.vcu.last_outputs().fault_flags
-        out["last"] = self.vcu.last_outputs()
-        return out
 
 
 @pytest.fixture
@@ -212,14 +142,23 @@ def test_soc_out_of_range_rejected(bench):
     assert o["faults"] & Fault.SIGNAL_RANGE and o["last"].soc_used_pct == 50.0
 
 
-def test_pedal_out_of_range_clamped(lib):
+def test_accelerator_out_of_range_counts_as_released_until_released(lib):
     b = Bench(lib, v=20, acc=0)
     b.step(10)
-    b.override["DRV_Pedal"] = {"acc_pedal_pml": 102.3}  # raw 1023 > 1000
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 102.3}  # raw 1023 > 1000: a broken sensor
+    o = b.step(1)
+    assert o["faults"] & Fault.SIGNAL_RANGE and o["faults"] & Fault.ACC_RANGE
     o = b.step(100)
-    assert o["faults"] & Fault.SIGNAL_RANGE
-    ttot = 13379 / 10  # drive motor peak torque at 20 km/h (609 rpm)
-    assert o["last"].td_Nm == pytest.approx(ttot, abs=1), "clamped to 100 %"
+    assert o["last"].td_Nm == 0 and o["tm_trq_req_dNm"] == 0, "out of range counts as 0, not 100 %"
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 40.0}  # back in range, but still pressed
+    o = b.step(20)
+    assert o["faults"] & Fault.ACC_RANGE and o["tm_trq_req_dNm"] == 0, "needs a release first"
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 0.0}
+    o = b.step(1)
+    assert not o["faults"] & Fault.ACC_RANGE
+    b.override["DRV_Pedal"] = {"acc_pedal_pml": 40.0}
+    o = b.step(1)
+    assert 0 < o["tm_trq_req_dNm"] <= 1000, "drive torque restarts from 0, rate limited"
 
 
 def test_speed_implausible_opens_clutch(bench):
@@ -268,12 +207,14 @@ def test_frame_level_runs_the_same_rules_as_signal_level(lib):
 
     b = Bench(lib, soc=45.0, v=0.0, acc=0.0)
     ref = Vcu(lib)
+    ref.step(Inputs(soc_pct=45.0, tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
+                    isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))  # the bench's key-on
     for k in range(300):
         v = min(60.0, 0.25 * k)
         b.set(v=v, acc=40.0 if k < 200 else 0.0, brk=0.0 if k < 200 else 15.0)
         o = b.step(1)["last"]
         n = round(VEH.shaft_rpm_from_kmh(v))
-        r = ref.step(Inputs(soc_pct=45.0, veh_spd_kmh=round(v, 2), tm_spd_rpm=n, eng_spd_rpm=n,
+        r = ref.step(Inputs(soc_pct=45.0, veh_spd_kmh=round(v, 2), tm_spd_rpm=n,
                             acc_pedal_pct=b.state["acc"], brk_pedal_pct=b.state["brk"],
                             tm_trq_mot_max_Nm=2500, tm_trq_gen_max_Nm=2500, isg_trq_mot_max_Nm=1000,
                             isg_trq_gen_max_Nm=1000, p_dis_max_kW=150, p_chg_max_kW=100))
