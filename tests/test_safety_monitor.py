@@ -180,3 +180,36 @@ def test_trusted_view_reads_the_pedals():
     r = Rig(plant(), trusted=True)
     r.step(cmd(), n=2)
     assert r.step(cmd(tm=50.0, brk=5000.0), brk=2.0) == {"R1_brake": 1}
+
+
+WINDOWS = {  # (cycle start, length, SoC): where each part of the strategy works
+    "cd_engine_clutch": (1228, 78, 50.0),
+    "cs_series": (25, 40, 29.5),
+}
+
+
+def test_a_normal_drive_breaks_no_rule(tmp_path, lib):
+    """One CCBC through EV, CD and CS (engine, APU, clutch, regeneration): nothing to find."""
+    from pathlib import Path
+
+    from pyhil.runner import Loop
+    from pyhil.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "demo_short.toml")
+    s = Loop(sc, "ideal", lib=lib).run(tmp_path).summary
+    assert {sw["to"] for sw in s["mode_switches"]} == {"CD", "CS"} and s["engine_on_s"] > 60
+    assert s["safety_violations"] == 0, s["safety_first_violations"]
+
+
+@pytest.mark.parametrize("window", WINDOWS)
+def test_normal_driving_on_the_bus_breaks_no_rule(tmp_path, lib, window):
+    from pyhil.runner import Loop
+    from pyhil.scenario import load_scenario
+
+    start, length, soc = WINDOWS[window]
+    p = tmp_path / "w.toml"
+    p.write_text(f'[cycle]\nname = "ccbc"\nstart_s = {start}\nduration_s = {length}\n'
+                 f'[battery]\nsoc_initial_pct = {soc}\ncapacity_Ah = 72\n')
+    s = Loop(load_scenario(p), "sim", lib=lib).run(tmp_path / "out").summary
+    assert s["engine_on_s"] > 5
+    assert s["safety_violations"] == 0, s["safety_first_violations"]
