@@ -40,6 +40,13 @@ class Cycle:
         t = np.concatenate([self.time_s - self.time_s[0] + k * span for k in range(n)])
         return Cycle(f"{self.name} x{n}", t, np.tile(self.speed_kmh, n))
 
+    def starting_at(self, start_s: float) -> Cycle:
+        """The cycle from `start_s` on, shifted to begin at 0 s (interpolated at the cut)."""
+        t, v = self.time_s, self.speed_kmh
+        keep = t > start_s
+        return Cycle(f"{self.name} (from {start_s:g} s)", np.concatenate(([0.0], t[keep] - start_s)),
+                     np.concatenate(([float(np.interp(start_s, t, v))], v[keep])))
+
 
 def load_cycle(spec: str | Path, base: Path | None = None) -> Cycle:
     """`spec` is a shipped cycle's name or a CSV path (relative to `base`)."""

@@ -28,6 +28,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -86,12 +87,15 @@ def check_lockstep(sc, iface: str, out: Path) -> dict:
     }
 
 
+DEATH_FROM_S, DEATH_STEP = 25.0, 800  # the cycle from its first stop; 8 s in: pulling away
+
+
 def check_controller_death(sc, iface: str, out: Path) -> dict:
-    loop = Loop(sc, f"socketcan:{iface}")
+    loop = Loop(replace(sc, cycle=sc.cycle.starting_at(DEATH_FROM_S)), f"socketcan:{iface}")
     holder: dict = {}
 
     def killer(step: int) -> list:
-        if step == 150:
+        if step == DEATH_STEP:
             holder["t_kill"] = time.monotonic()
             loop.transport.proc.kill()
         return []
@@ -108,9 +112,12 @@ def check_controller_death(sc, iface: str, out: Path) -> dict:
                for f in ("trace.csv", "frames.log", "summary.json"))
     lost = json.loads((out / "death" / "summary.json").read_text()).get("controller_lost", {}) if kept else {}
     zero_ms = lost.get("plant_torque_zero_after_ms")
+    # Pulling away: the nodes had torque to drop, and dropped it within their timeout.
+    pulling = (lost.get("tm_trq_Nm_at_loss") or 0.0) > 0.0
     zeroed = zero_ms is not None and zero_ms <= lost["command_timeout_ms"]
-    return {"pass": from_process and kept and zeroed, "error": err, "noticed_from_process": from_process,
-            "noticed_after_ms": round(noticed_ms, 1), "outputs_kept": kept,
+    return {"pass": from_process and kept and pulling and zeroed, "error": err,
+            "noticed_from_process": from_process, "noticed_after_ms": round(noticed_ms, 1),
+            "outputs_kept": kept, "tm_trq_Nm_at_loss": lost.get("tm_trq_Nm_at_loss"),
             "plant_torque_zero_after_ms": zero_ms, "command_timeout_ms": lost.get("command_timeout_ms")}
 
 

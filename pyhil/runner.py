@@ -191,7 +191,8 @@ class Loop:
                     modes = simbus.step(t, acc, cmd)  # fills cmd with last step's commands
                     if simbus.lost is not None and lost is None:
                         # Run on for the nodes' command timeout, then stop with the error.
-                        lost = {"t_s": round(t, 2), "command_timeout_ms": simbus.nodes.timeout_ms}
+                        lost = {"t_s": round(t, 2), "command_timeout_ms": simbus.nodes.timeout_ms,
+                                "tm_trq_Nm_at_loss": round(cmd.tm_trq_Nm, 1)}
                         coast_to = k + int(simbus.nodes.timeout_ms / 10) + COAST_EXTRA_STEPS
                 p.step(cmd, DT_S)
                 stats.step(t, v_ref, modes)

@@ -32,8 +32,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .cycles import Cycle, load_cycle
 from .dbc import DbcError, load_dbc
 from .faultspec import FaultSpec, FaultSpecError, parse_faults
@@ -179,13 +177,11 @@ def _releases(path: Path, drv: dict[str, Any], run_s: float) -> tuple[tuple[floa
 
 
 def _window_start(path: Path, cycle: Cycle, start: float) -> Cycle:
-    """The cycle from `start` on, shifted to begin at 0 s (interpolated at the cut)."""
-    t, v = cycle.time_s, cycle.speed_kmh
-    start = _in_range(path, "cycle.start_s", start, 0.0, float(t[-1]) - 1.0)
-    v0 = float(np.interp(start, t, v))
-    if v0 > START_MAX_KMH:
-        raise ScenarioError(f"{path}: field 'cycle.start_s' = {start:g}: the cycle runs at {v0:.1f} km/h there; "
-                            f"the bus starts at rest, so begin at a stop (<= {START_MAX_KMH:g} km/h)")
-    keep = t > start
-    return Cycle(f"{cycle.name} (from {start:g} s)", np.concatenate(([0.0], t[keep] - start)),
-                 np.concatenate(([v0], v[keep])))
+    """The cycle from `start` on; it must begin (nearly) at rest, as the bus does."""
+    start = _in_range(path, "cycle.start_s", start, 0.0, float(cycle.time_s[-1]) - 1.0)
+    window = cycle.starting_at(start)
+    if window.speed_kmh[0] > START_MAX_KMH:
+        raise ScenarioError(f"{path}: field 'cycle.start_s' = {start:g}: the cycle runs at "
+                            f"{window.speed_kmh[0]:.1f} km/h there; the bus starts at rest, so begin at a stop "
+                            f"(<= {START_MAX_KMH:g} km/h)")
+    return window

@@ -122,9 +122,9 @@ def test_virtual_controller_thread_stopped_nodes_zero_within_timeout(tmp_path, l
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["complete"] is False and "thread ended" in s["error"]
     lost = s["controller_lost"]
-    assert lost["t_s"] == 36.0
-    assert lost["plant_torque_zero_after_ms"] is not None
-    assert lost["plant_torque_zero_after_ms"] <= lost["command_timeout_ms"] == TIMEOUT_MS
+    assert lost["t_s"] == 36.0 and lost["tm_trq_Nm_at_loss"] > 0.0, "pulling away"
+    # The last reply came in slot 3599 (t = 36.00 s): the nodes act on zero from 36.05 s.
+    assert lost["plant_torque_zero_after_ms"] == lost["command_timeout_ms"] == TIMEOUT_MS
     # The trace runs on past the death, to the nodes' zero torque.
     rows = (tmp_path / "trace.csv").read_text().splitlines()
     last = dict(zip(rows[0].split(","), rows[-1].split(","), strict=True))
