@@ -40,6 +40,11 @@ class Cycle:
         t = np.concatenate([self.time_s - self.time_s[0] + k * span for k in range(n)])
         return Cycle(f"{self.name} x{n}", t, np.tile(self.speed_kmh, n))
 
+    def first(self, seconds: float) -> Cycle:
+        """Only the samples up to `seconds`."""
+        keep = self.time_s <= seconds
+        return Cycle(f"{self.name} (first {seconds:g} s)", self.time_s[keep], self.speed_kmh[keep])
+
     def starting_at(self, start_s: float) -> Cycle:
         """The cycle from `start_s` on, shifted to begin at 0 s (interpolated at the cut)."""
         t, v = self.time_s, self.speed_kmh

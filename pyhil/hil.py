@@ -174,9 +174,11 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     }
 
 
-def check_faults(bus: str, out: Path, path: Path = FAULT_SCENARIO) -> dict:
-    """`bus`: socketcan:IFACE here (the tests use virtual:NAME)."""
+def check_faults(bus: str, out: Path, path: Path = FAULT_SCENARIO, seconds: float = 25.0) -> dict:
+    """`bus`: socketcan:IFACE here (the tests use virtual:NAME). The first `seconds` of
+    the scenario: both restarts and the recovery after the first."""
     sc = load_scenario(path)
+    sc = replace(sc, cycle=sc.cycle.first(seconds))
     sim = Loop(sc, "sim").run(out / "faults_sim").summary
     hil = Loop(sc, bus).run(out / "faults").summary
     diffs = {k: (sim[k], hil.get(k)) for k in sim

@@ -132,9 +132,7 @@ def load_scenario(path: Path | str) -> Scenario:
     if "start_s" in cyc:
         cycle = _window_start(path, cycle, cyc["start_s"])
     if "duration_s" in cyc:
-        cut = _in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s)
-        keep = cycle.time_s <= cut
-        cycle = Cycle(f"{cycle.name} (first {cut:g} s)", cycle.time_s[keep], cycle.speed_kmh[keep])
+        cycle = cycle.first(_in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s))
     veh, bat, run = doc.get("vehicle", {}), doc["battery"], doc.get("run", {})
     bus = run.get("bus", "ideal")
     if bus not in BUS_MODES:
