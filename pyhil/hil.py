@@ -35,6 +35,7 @@ import can
 
 from .canrig import CanRigError, ControllerLostError, open_bus, start_controller
 from .compare import compare
+from .faultspec import FLAG_BITS
 from .frames import FrameCodec
 from .runner import Loop
 from .scenario import load_scenario
@@ -121,9 +122,14 @@ def check_controller_death(sc, iface: str, out: Path) -> dict:
             "plant_torque_zero_after_ms": zero_ms, "command_timeout_ms": lost.get("command_timeout_ms")}
 
 
+RELEASED_AT_START_S = 0.5
+RELEASE_FLAG = 1 << FLAG_BITS["DRIVER_RELEASE"]
+
+
 def check_realtime(iface: str, seconds: float = 4.0) -> dict:
-    """Controller on its own clock; the rig feeds a healthy 20 km/h drive, then goes
-    silent; the controller must fall back to the safe state."""
+    """Controller on its own clock; the rig feeds a healthy 20 km/h drive (the machines
+    report the torque commanded), then goes silent; the controller must fall back to
+    the safe state."""
     proc = start_controller(iface, "realtime")
     codec = FrameCodec()
     rig = open_bus("socketcan", iface, 500_000)
@@ -136,19 +142,34 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
             "ECU_Status": {}, "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330},
             "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
         }
+        status_flags = 0
         t_start = time.monotonic()
         t_next = t_start
         t_silent = t_start + seconds
         while time.monotonic() < t_silent + 1.0:
             now = time.monotonic()
             if now < t_silent and now >= t_next:
+                # The driver's foot is off the accelerator for the first 0.5 s, and when the
+                # controller asks for it (DRIVER_RELEASE in VCU_Status): after its start or a
+                # lost source it drives only once it has seen it released (R4).
+                lift = now - t_start < RELEASED_AT_START_S or status_flags & RELEASE_FLAG
+                frames["DRV_Pedal"]["acc_pedal_pml"] = 0.0 if lift else 20.0
                 for name, sig in frames.items():
                     fid, data = codec.encode(name, sig)
                     rig.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
                 t_next += 0.01
             msg = rig.recv(timeout=0.002)
+            if msg is not None and msg.arbitration_id == 0x300:
+                status_flags = int(codec.decode(0x300, bytes(msg.data))["fault_flags"])
             if msg is not None and msg.arbitration_id in (0x100, 0x101):
-                seen.append({"t": time.monotonic() - t_start, **codec.decode(msg.arbitration_id, bytes(msg.data))})
+                d = codec.decode(msg.arbitration_id, bytes(msg.data))
+                seen.append({"t": time.monotonic() - t_start, **d})
+                if msg.arbitration_id == 0x100:
+                    # Ideal machines: they report the torque last commanded (the
+                    # controller's torque monitoring compares the two).
+                    frames["TMC_Status"]["tm_trq_act_dNm"] = d["tm_trq_req_dNm"]
+                    frames["ISG_Status"]["isg_trq_act_dNm"] = d["isg_trq_req_dNm"]
+                    frames["ECU_Status"]["eng_trq_act_dNm"] = d["eng_trq_req_dNm"]
     finally:
         proc.send_signal(signal.SIGTERM)
         _, report = proc.communicate(timeout=10.0)
