@@ -1,0 +1,429 @@
+"""Rules at their exact thresholds and in the corners that `make mutation` showed
+untested (docs/mutation.md): each test names the mutants of the strategy
+(vcu_energy.c, vcu_split.c) that it kills.
+
+Every drive starts with the pedals released and a charge event is a single step at
+standstill, so the tests hold for a controller that demands both (issue 8, section 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from conftest import settle
+
+from pyhil.binding import EnergyMode as EM
+from pyhil.binding import Inputs, Vcu
+from pyhil.binding import SeriesSub as SS
+from pyhil.binding import WorkMode as WM
+
+RPM_PER_KMH = 30.47  # VCU_MAP_RPM_PER_KMH_X1000 / 1000
+
+
+def at(v_kmh: float, **kw: float) -> Inputs:
+    """Inputs at a vehicle speed, the motor's speed consistent with it (the engine's:
+    the binding's ideal sensor)."""
+    return Inputs(veh_spd_kmh=v_kmh, tm_spd_rpm=v_kmh * RPM_PER_KMH, **kw)
+
+
+def start(vcu: Vcu, soc: float, v_kmh: float = 0.0, steps: int = 10) -> None:
+    """Power up at a SoC and speed with the pedals released."""
+    settle(vcu, at(v_kmh, soc_pct=soc), steps)
+
+
+def enter(vcu: Vcu, inp: Inputs, steps: int = 150):
+    """From released pedals at the same state to `inp`, held until settled."""
+    settle(vcu, replace(inp, acc_pedal_pct=0.0, brk_pedal_pct=0.0), 3)
+    return settle(vcu, inp, steps)
+
+
+# ---------------------------------------------------------------- energy modes (Fig. 6)
+
+@pytest.mark.parametrize(("soc", "expected"), [(65.01, EM.EV), (65.0, EM.CD), (30.0, EM.CD), (29.99, EM.CS)])
+def test_charge_event_sets_the_mode_from_soc(vcu, soc, expected):
+    """vcu_energy_initial through a charge event, in the task of the event itself
+    (kills vcu_energy.c #2-#10)."""
+    start(vcu, 50.0)
+    settle(vcu, at(0, soc_pct=soc), 8)  # a jump is accepted once confirmed
+    modes = [vcu.step(at(0, soc_pct=soc, charge_event=True)).energy_mode]
+    modes += [vcu.step(at(0, soc_pct=soc)).energy_mode for _ in range(3)]
+    assert modes == [expected] * 4, f"charge at SoC {soc}"
+
+
+@pytest.mark.parametrize(("soc", "expected"), [(30.0, EM.CD), (29.99, EM.CS)])
+def test_ev_leaves_straight_to_cs_below_soc_cs(vcu, soc, expected):
+    """EV -> CS in one task when the SoC is already below SoC_CS, never through CD (the
+    issue's EV-to-CS path rewritten to EV-to-CD: vcu_energy.c #22; its boundary #24)."""
+    start(vcu, 80.0)
+    assert vcu.step(at(0, soc_pct=80.0)).energy_mode == EM.EV
+    modes = [vcu.step(at(0, soc_pct=soc)).energy_mode for _ in range(8)]
+    left = modes.index(next(m for m in modes if m != EM.EV))
+    assert modes[left:] == [expected] * (8 - left), modes
+
+
+# ---------------------------------------------------------------- clutch and demand
+
+def test_clutch_opening_and_regen_hold_thresholds_are_inclusive(vcu):
+    """Open below 38 km/h, not at it; the braking hold lasts down to 20 km/h inclusive
+    (the issue's clutch-opening `>=` -> `>`: vcu_energy.c #55; hold: #52)."""
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    assert settle(vcu, at(38.0, soc_pct=50, acc_pedal_pct=5), 3).clutch_closed
+    assert not settle(vcu, at(37.99, soc_pct=50, acc_pedal_pct=5), 3).clutch_closed
+
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    assert settle(vcu, at(20.0, soc_pct=50, brk_pedal_pct=10), 20).clutch_closed
+    assert not settle(vcu, at(19.99, soc_pct=50, brk_pedal_pct=10), 3).clutch_closed
+
+
+def test_clutch_stays_closed_up_to_the_engine_maximum_speed(vcu):
+    """Open above the engine's maximum speed, not at it (vcu_energy.c #42)."""
+    v_max = 2100 / RPM_PER_KMH
+    start(vcu, 50.0, 50.0)
+    assert enter(vcu, at(50.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    inp = Inputs(soc_pct=50, veh_spd_kmh=v_max, tm_spd_rpm=2100, acc_pedal_pct=5)
+    assert settle(vcu, inp, 3).clutch_closed
+    assert not settle(vcu, replace(inp, tm_spd_rpm=2101), 3).clutch_closed
+
+
+def test_pedals_at_the_deadband_give_no_demand(vcu):
+    """0.5 % is inside the dead band of either pedal (vcu_energy.c #65, #69, #70)."""
+    start(vcu, 50.0, 30.0)
+    assert enter(vcu, at(30.0, soc_pct=50, brk_pedal_pct=0.5), 20).td_Nm == 0
+    assert enter(vcu, at(30.0, soc_pct=50, acc_pedal_pct=0.5), 20).td_Nm == 0
+    assert enter(vcu, at(30.0, soc_pct=50, brk_pedal_pct=0.6), 20).td_Nm < 0
+    assert enter(vcu, at(30.0, soc_pct=50, acc_pedal_pct=0.6), 20).td_Nm > 0
+
+
+# ---------------------------------------------------------------- the split (vcu_split.c)
+
+def test_launch_from_standstill(vcu):
+    """At 0 rpm no power flows: only the torque caps apply (vcu_split.c #14); with no
+    discharge allowance at all (the BMS limit equal to the auxiliary load) no drive
+    torque, even at standstill (#10)."""
+    start(vcu, 50.0)
+    o = enter(vcu, at(0, soc_pct=50, acc_pedal_pct=50))
+    assert o.work_mode == WM.PURE_ELECTRIC and o.tm_trq_Nm > 500
+    assert not o.eng_on
+    start(vcu, 50.0)
+    o = enter(vcu, at(0, soc_pct=50, acc_pedal_pct=50, p_dis_max_kW=3.0))
+    assert o.td_Nm > 500 and o.tm_trq_Nm == 0
+
+
+def test_regen_fades_in_with_speed(vcu):
+    """Between regen_v_min (3 km/h) and regen_v_full (8 km/h) the regenerative share
+    rises linearly: half of the demand at 5.5 km/h (vcu_split.c #138, #142-#144)."""
+    start(vcu, 50.0, 5.5)
+    o = enter(vcu, at(5.5, soc_pct=50, brk_pedal_pct=10))
+    assert o.work_mode == WM.REGEN_LOW
+    assert -o.tm_trq_Nm == pytest.approx(0.5 * -o.td_Nm, abs=2.0)
+
+
+def test_regen_fades_out_with_the_brake_pedal(vcu):
+    """Between 60 % and 90 % pedal the regenerative share falls linearly to 0; at 90 %
+    and above friction brakes alone (vcu_split.c #145, #149-#157, #160)."""
+    start(vcu, 50.0, 25.0)
+    o = enter(vcu, at(25.0, soc_pct=50, brk_pedal_pct=88))
+    demand = -o.td_Nm
+    assert -o.tm_trq_Nm == pytest.approx(demand * (900 - 880) / 300, abs=2.0)
+    o = enter(vcu, at(25.0, soc_pct=50, brk_pedal_pct=95))
+    assert o.work_mode == WM.FRICTION_BRAKE and o.tm_trq_Nm == 0
+    assert o.brk_fric_wheel_Nm > 0
+
+
+def test_engine_flag_follows_engine_torque(vcu):
+    """eng_on only when the engine gives torque (vcu_split.c #224)."""
+    start(vcu, 50.0, 25.0)
+    o = enter(vcu, at(25.0, soc_pct=50, acc_pedal_pct=30))
+    assert o.work_mode == WM.PURE_ELECTRIC and o.eng_trq_Nm == 0 and not o.eng_on
+
+
+def test_parallel_with_the_motor_limited(vcu, area):
+    """Above the area with the motor limited, the engine adds up to its full load
+    (driving priority: vcu_split.c #43); with no motor torque at all the mode is
+    engine-direct, not parallel (#48, #49)."""
+    v = 50.0
+    n = area.rpm(v)
+    td = area.te_max(n) + 300.0
+    acc = 100.0 * td / area.tm.max_torque(n)
+    start(vcu, 50.0, v)
+    o = enter(vcu, at(v, soc_pct=50, acc_pedal_pct=acc, tm_trq_mot_max_Nm=100.0))
+    assert o.work_mode == WM.PARALLEL
+    assert o.tm_trq_Nm == pytest.approx(100.0, abs=0.2)
+    assert o.eng_trq_Nm == pytest.approx(o.td_Nm - 100.0, abs=2.0)
+    assert o.eng_trq_Nm > area.te_max(n) + 100.0
+    start(vcu, 50.0, v)
+    o = enter(vcu, at(v, soc_pct=50, acc_pedal_pct=acc, tm_trq_mot_max_Nm=0.0))
+    assert o.work_mode == WM.ENGINE_DIRECT and o.tm_trq_Nm == 0
+
+
+def cs_at(vcu: Vcu, soc: float, v_kmh: float) -> None:
+    """Into CS at 29.9 %, then the SoC moved to `soc` (CS holds up to 31 %)."""
+    start(vcu, 29.9, v_kmh)
+    settle(vcu, at(v_kmh, soc_pct=soc), 8)
+
+
+def test_charge_band_includes_soc_cs(vcu, area):
+    """SoC exactly 30 % is in the charging band of CS (the paper's 29-30 %), at low
+    speed (series: vcu_split.c #98) and at high speed (#210)."""
+    cs_at(vcu, 30.0, 25.0)
+    td = 400.0
+    o = enter(vcu, at(25.0, soc_pct=30.0, acc_pedal_pct=100 * td / area.tm.max_torque(area.rpm(25.0))))
+    assert (o.energy_mode, o.work_mode, o.series_sub) == (EM.CS, WM.SERIES, SS.APU_CHARGE)
+    v = 50.0
+    n = area.rpm(v)
+    cs_at(vcu, 30.0, v)
+    td = 0.5 * (area.te_min(n) + area.te_max(n))
+    o = enter(vcu, at(v, soc_pct=30.0, acc_pedal_pct=100 * td / area.tm.max_torque(n)))
+    assert (o.energy_mode, o.work_mode) == (EM.CS, WM.ENGINE_DIRECT_CHARGE)
+
+
+def test_cs_charge_without_the_isg(vcu, area):
+    """CS at high speed in the charging band, the ISG unable to generate: the engine
+    drives alone, no charging torque (vcu_split.c #73, #74, #27)."""
+    v = 50.0
+    n = area.rpm(v)
+    td = 0.5 * (area.te_min(n) + area.te_max(n))
+    cs_at(vcu, 29.5, v)
+    o = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=100 * td / area.tm.max_torque(n), isg_trq_gen_max_Nm=0.0))
+    assert o.work_mode == WM.ENGINE_DIRECT
+    assert o.isg_trq_Nm == 0 and o.eng_trq_Nm == pytest.approx(td, abs=2.0)
+
+
+def test_series_charge_limited_by_the_bms(vcu, area):
+    """Series at the APU's maximum: with the BMS charge allowance smaller than the APU's
+    surplus, the APU gives the motor's demand plus the allowance (vcu_split.c #106-#111)."""
+    v = 25.0
+    n = area.rpm(v)
+    td = 300.0
+    acc = 100 * td / area.tm.max_torque(n)
+    cs_at(vcu, 29.5, v)
+    free = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=acc))
+    assert (free.work_mode, free.series_sub) == (WM.SERIES, SS.APU_CHARGE)
+    cs_at(vcu, 29.5, v)
+    # p_chg_max 2 kW: with the 3 kW auxiliary load the machines may charge 5 kW
+    o = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=acc, p_chg_max_kW=2.0))
+    assert (o.work_mode, o.series_sub) == (WM.SERIES, SS.APU_CHARGE)
+    w = n * 3.141592653589793 / 30
+    p_dem_kw = o.tm_trq_Nm * w / 0.90 / 1e3
+    p_apu_kw = -o.isg_trq_Nm * o.eng_spd_req_rpm * 3.141592653589793 / 30 / 1e3
+    assert o.eng_trq_Nm < free.eng_trq_Nm
+    assert p_apu_kw == pytest.approx(p_dem_kw + 5.0, rel=0.15)
+
+
+def test_cs_with_the_engine_lost_drives_electric(vcu, area):
+    """CS at low speed with the engine's frame lost: no series mode, the drive motor
+    alone (vcu_split.c #215, #218, #222)."""
+    from pyhil.binding import SRC_ALL, Src
+
+    v = 25.0
+    cs_at(vcu, 29.5, v)
+    o = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=20, valid=SRC_ALL & ~Src.ENG))
+    assert o.energy_mode == EM.CS and o.work_mode == WM.PURE_ELECTRIC
+    assert o.tm_trq_Nm > 0 and o.eng_trq_Nm == 0 and o.isg_trq_Nm == 0
+
+
+def test_series_when_the_bms_takes_no_charge(lib, area):
+    """No auxiliary load and a charge limit of 0: the APU follows the motor's demand
+    exactly, it does not charge (vcu_split.c #107, #109, #110)."""
+    cal = Vcu.default_calib(lib)
+    cal.aux_pwr_hW = 0
+    vcu = Vcu(lib, cal)
+    v = 25.0
+    acc = 100 * 300.0 / area.tm.max_torque(area.rpm(v))
+    cs_at(vcu, 29.5, v)
+    o = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=acc, p_chg_max_kW=0.0))
+    assert (o.work_mode, o.series_sub) == (WM.SERIES, SS.APU_DIRECT)
+
+
+def test_engine_joins_at_exactly_its_minimum_speed(vcu, area):
+    """Clutch closed, CD, demand inside the area: at the engine's minimum speed
+    (1200 rpm) the engine drives; 1 rpm below, the motor (vcu_split.c #183)."""
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    for n, mode in ((1200, WM.ENGINE_DIRECT), (1199, WM.PURE_ELECTRIC)):
+        td = 0.5 * (area.te_min(n) + area.te_max(n))
+        inp = Inputs(soc_pct=50, veh_spd_kmh=n / RPM_PER_KMH, tm_spd_rpm=n,
+                     acc_pedal_pct=100 * td / area.tm.max_torque(n))
+        o = settle(vcu, inp, 60)
+        assert o.clutch_closed and o.work_mode == mode, n
+
+
+def trq_for_power_Nm(p_w: int, n_rpm: int) -> float:
+    """The controller's own integer power-to-torque step (vcu_trq_from_power_dNm)."""
+    return (p_w * 95493 // (n_rpm * 1000)) / 10
+
+
+def test_battery_power_limits_are_met_to_the_watt(vcu):
+    """Drive at the discharge limit and regenerate at the charge limit with the 90 %
+    electric efficiency, not 1 % off (vcu_split.c #22, #23); the 3 kW auxiliary load
+    counts in both."""
+    n = 762
+    v = n / RPM_PER_KMH  # 25 km/h: clutch open
+    start(vcu, 50.0, v)
+    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, acc_pedal_pct=60,
+                          p_dis_max_kW=30.0))
+    assert o.work_mode == WM.PURE_ELECTRIC and o.td_Nm > o.tm_trq_Nm + 50
+    assert o.tm_trq_Nm == pytest.approx(trq_for_power_Nm((30000 - 3000) * 90 // 100, n), abs=0.15)
+    o = enter(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=n, brk_pedal_pct=20,
+                          p_chg_max_kW=10.0))
+    assert o.work_mode == WM.REGEN_LOW
+    assert -o.tm_trq_Nm == pytest.approx(trq_for_power_Nm((10000 + 3000) * 100 // 90, n), abs=0.15)
+
+
+def test_cs_charge_torque_is_the_charge_power(vcu, area):
+    """CS 29-30 % at high speed with room in the area: the ISG absorbs exactly the
+    20 kW charge power through the 90 % efficiency (vcu_split.c #59)."""
+    v, n = 50.0, 1523
+    td = area.te_min(n) - 60.0  # below the area, td + t_chg inside it
+    cs_at(vcu, 29.5, v)
+    o = enter(vcu, Inputs(soc_pct=29.5, veh_spd_kmh=v, tm_spd_rpm=n,
+                          acc_pedal_pct=100 * td / area.tm.max_torque(n)))
+    assert o.work_mode == WM.ENGINE_DIRECT_CHARGE
+    t_chg = trq_for_power_Nm(20000 * 100 // 90, n)
+    assert area.te_min(n) + 5 < o.td_Nm + t_chg < area.te_max(n) - 5, "the test's premise"
+    assert -o.isg_trq_Nm == pytest.approx(t_chg, abs=0.15)
+
+
+# ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
+
+INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in dbc/phsb.dbc
+
+
+def feed(vcu: Vcu, codec, t_ms: int, soc: float = 50.0, v: float = 0.0, acc: float = 0.0,
+         charge: int = 0, skip: tuple[str, ...] = ()) -> list[tuple[int, bytes]]:
+    """Every input frame due at t_ms (10 ms ones always, 20 ms ones every other), then
+    the 10 ms task; the frames the controller sends. Ideal actuators: the machines report
+    the last commands as their actual torques, the engine turns with the shaft when the
+    clutch is closed, at the APU set-point when running alone."""
+    n = round(v * RPM_PER_KMH)
+    last = vcu.last_outputs()
+    eng_n = n if last.clutch_closed else last.eng_spd_req_rpm if last.eng_on else 0
+    frames = {
+        "DRV_Pedal": {"acc_pedal_pml": acc, "brk_pedal_pml": 0, "charge_event": charge},
+        "CHS_Speed": {"veh_spd_c01kmh": v},
+        "TMC_Status": {"tm_spd_rpm": n, "tm_fault": 0, "tm_trq_act_dNm": last.tm_trq_Nm},
+        "ISG_Status": {"isg_trq_act_dNm": last.isg_trq_Nm},
+        "ECU_Status": {"eng_spd_rpm": eng_n, "eng_trq_act_dNm": last.eng_trq_Nm,
+                       "eng_running": int(last.eng_on)},
+    }
+    if t_ms % 20 == 0:
+        frames |= {
+            "TMC_Limits": {"tm_trq_mot_max_dNm": 2500, "tm_trq_gen_max_dNm": 2500},
+            "ISG_Limits": {"isg_trq_mot_max_dNm": 1000, "isg_trq_gen_max_dNm": 1000},
+            "BMS_Status": {"soc_c01pct": soc, "pack_v_dV": 330},
+            "BMS_Limits": {"p_dis_max_hW": 150, "p_chg_max_hW": 100},
+        }
+    for name, sig in frames.items():
+        if name not in skip:
+            vcu.rx_frame(*codec.encode(name, sig))
+    return vcu.task_10ms()
+
+
+@pytest.fixture
+def codec():
+    from pyhil.frames import FrameCodec
+
+    return FrameCodec()
+
+
+def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
+    """Each frame the controller sends is exactly the DBC encoding of what it carries:
+    commands with a valid checksum and an alive counter stepping by one, the status frame
+    unsealed, every 100 ms exactly (vcu_can.c #139, #145-#153, #163-#170, #183, #184;
+    vcu_e2e.c #20-#29). Clutch open and closed, engine off and on."""
+    from pyhil.e2e import frame_checksum
+
+    vcu = Vcu(lib)
+    counters: dict[int, list[int]] = {256: [], 257: []}
+    status_at = []
+    engine_seen = False
+    for k in range(40):
+        v, acc = (20.0, 0.0) if k < 3 else (20.0, 20.0) if k < 20 else (50.0, 30.0)
+        sent = feed(vcu, codec, 10 * k, v=v, acc=acc)
+        assert [fid for fid, _ in sent][:2] == [256, 257]
+        out = vcu.last_outputs()
+        engine_seen |= out.eng_on
+        for fid, data in sent:
+            if fid == 768:
+                status_at.append(k)
+            counter = None
+            if fid in counters:
+                assert data[-1] == frame_checksum(fid, data), f"checksum of {fid:#x}"
+                counter = data[-2] >> 4
+                counters[fid].append(counter)
+            sig = codec.decode(fid, data)
+            name = codec.db.get_message_by_frame_id(fid).name
+            assert codec.encode(name, sig, counter=counter) == (fid, data), name
+            if fid == 768:
+                td = sig["td_Nm"] if "td_Nm" in sig else sig["td_dNm"]  # the field's unit changed
+                assert td == pytest.approx(out.td_Nm, abs=1.0)
+                assert sig["fault_flags"] == out.fault_flags
+        pt = codec.decode(256, dict(sent)[256])
+        assert pt["tm_trq_req_dNm"] == pytest.approx(out.tm_trq_Nm, abs=0.05)
+        assert pt["eng_on_req"] == out.eng_on and pt["clutch_req"] == out.clutch_closed
+    assert engine_seen
+    assert status_at == [0, 10, 20, 30]
+    for seq in counters.values():
+        assert seq == [k % 16 for k in range(40)]
+
+
+def test_rx_ids_lists_the_input_messages(lib):
+    """vcu_rx_ids, the port's receive filter (vcu_can.c #206-#218)."""
+    import ctypes as C
+
+    lib.vcu_rx_ids.restype = C.c_uint32
+    lib.vcu_rx_ids.argtypes = [C.POINTER(C.c_uint16), C.c_uint32]
+    ids = (C.c_uint16 * 16)(*([0xFFFF] * 16))
+    assert lib.vcu_rx_ids(ids, 16) == len(INPUT_IDS)
+    assert list(ids[:len(INPUT_IDS)]) == INPUT_IDS
+    ids = (C.c_uint16 * 16)(*([0xFFFF] * 16))
+    assert lib.vcu_rx_ids(ids, 3) == 3
+    assert list(ids[:4]) == [*INPUT_IDS[:3], 0xFFFF]
+
+
+def test_charge_event_from_the_pedal_frame(lib, codec):
+    """The charge event travels in DRV_Pedal (vcu_can.c #10): CD at 85 % -> EV."""
+    vcu = Vcu(lib)
+    t = 0
+    for soc in (50.0,) * 10 + (85.0,) * 16:
+        feed(vcu, codec, t, soc=soc)
+        t += 10
+    assert vcu.last_outputs().energy_mode == EM.CD
+    feed(vcu, codec, t, soc=85.0, charge=1)
+    feed(vcu, codec, t + 10, soc=85.0)
+    assert vcu.last_outputs().energy_mode == EM.EV
+
+
+def test_short_frame_counts_only_as_bad_length(lib, codec):
+    """A frame of the wrong length is dropped before any other check (vcu_can.c #59)."""
+    vcu = Vcu(lib)
+    fid, data = codec.encode("DRV_Pedal", {"acc_pedal_pml": 30, "brk_pedal_pml": 0})
+    vcu.rx_frame(fid, data[:-1])
+    assert vcu.rx_stats() == {"unknown_id": 0, "bad_length": 1, "bad_e2e": 0}
+
+
+def test_a_long_silence_stays_lost(lib, codec):
+    """Message ages saturate: after 655 s without frames the sources do not come back
+    as fresh when a 16-bit age would wrap (vcu_can.c #155)."""
+    vcu = Vcu(lib)
+    for k in range(5):
+        feed(vcu, codec, 10 * k, v=20.0)
+    for _ in range(6540):
+        vcu.task_10ms_batch()
+    for _ in range(40):
+        vcu.task_10ms_batch()
+        assert vcu.last_outputs().fault_flags & 0x1FF == 0x1FF
+
+
+def test_init_mid_drive_starts_afresh(lib, area):
+    """vcu_init on a used context is the same as a new one (vcu_step.c #1)."""
+    used = Vcu(lib)
+    start(used, 29.0, 30.0)
+    enter(used, at(30.0, soc_pct=29.0, acc_pedal_pct=40), 50)
+    used.reset()
+    new = Vcu(lib)
+    seq = [at(0, soc_pct=60.0)] * 3 + [at(10.0, soc_pct=60.0, acc_pedal_pct=30)] * 20
+    assert [used.step(i) for i in seq] == [new.step(i) for i in seq]
