@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage test test-long bench demo paper mutation clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -69,7 +69,36 @@ coverage: build ## pytest against a gcov-instrumented libvcu.so; gate: 95 % of c
 	  --object-directory $(BUILD)/coverage --fail-under-line $(COVERAGE_MIN) --fail-under-branch $(COVERAGE_BRANCH_MIN) \
 	  --print-summary --output $(BUILD)/coverage/coverage.txt $(BUILD)/coverage
 
-test: build cross mcu-test check-gen lint coverage ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate), HIL on vcan
+# The core's tests again against an ASan + UBSan libvcu.so (gcc's runtime, preloaded
+# into Python, whose own leaks are not the core's); tests/test_sanitize.py proves the
+# build reports a deliberate overflow and misaligned access.
+# Fewer hypothesis examples than coverage runs (dev: 50): the point is memory and UB
+# errors on the paths the suites take, not another search; test-long raises it too.
+SANITIZE_PROFILE ?= $(if $(filter long,$(HYPOTHESIS_PROFILE)),long,dev)
+SANITIZE_TESTS = tests/test_rules.py tests/test_faults.py tests/test_stateful.py tests/test_e2e.py \
+  tests/test_codec.py tests/test_sanitize.py $(wildcard tests/test_safety.py)
+
+sanitize: setup ## the core's pytest suites against an ASan+UBSan libvcu.so (build/asan)
+	@cmake -S firmware -B $(BUILD)/asan -DVCU_SANITIZE=ON -DCMAKE_C_COMPILER=gcc -DCMAKE_BUILD_TYPE=Debug \
+	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
+	@cmake --build $(BUILD)/asan -j2 --target vcu >/dev/null
+	PYHIL_LIBVCU=$(abspath $(BUILD)/asan/libvcu.so) PYHIL_EXPECT_SANITIZERS=1 ASAN_OPTIONS=detect_leaks=0 \
+	  LD_PRELOAD=$$(gcc -print-file-name=libasan.so) $(PY) -m pytest -q --hypothesis-profile=$(SANITIZE_PROFILE) \
+	  $(SANITIZE_TESTS)
+
+# make fuzz: each harness for FUZZ_SECONDS (or FUZZ_RUNS executions); CI runs them for
+# FUZZ_CI_SECONDS. FUZZ_WAIVE=R7,... looks past violations of rules already reported
+# (firmware/fuzz/README.md); empty, every violation fails.
+FUZZ_SECONDS ?= 60
+FUZZ_RUNS ?=
+FUZZ_CI_SECONDS ?= 15
+FUZZ_WAIVE ?=
+
+fuzz: setup ## libFuzzer on frames + 10 ms task and on the calibration, safety rules checked every task (FUZZ_SECONDS=60 each)
+	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) firmware/fuzz/run.sh
+
+test: build cross mcu-test check-gen lint coverage sanitize ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), short fuzz, HIL on vcan
+	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS=
 	@tools/hil.sh
 
 test-long: ## the tests with many more hypothesis examples

@@ -50,6 +50,10 @@ add_custom_command(TARGET vcu_core POST_BUILD
   VERBATIM)
 
 option(VCU_COVERAGE "instrument libvcu.so for gcov (make coverage)" OFF)
+# ASan + UBSan in libvcu.so for the Python suite (make sanitize). Fatal at the first
+# report, frame pointers kept for the stacks. A host process without the runtime
+# loads it with LD_PRELOAD of the compiler's libasan.so.
+option(VCU_SANITIZE "build libvcu.so with AddressSanitizer and UBSan (make sanitize)" OFF)
 
 if(NOT CMAKE_CROSSCOMPILING)
   # Shared library for the Python binding (pyhil.binding) and the tests.
@@ -59,6 +63,11 @@ if(NOT CMAKE_CROSSCOMPILING)
   if(VCU_COVERAGE)
     target_compile_options(vcu PRIVATE --coverage -O0)
     target_link_options(vcu PRIVATE --coverage)
+  endif()
+  if(VCU_SANITIZE)
+    target_compile_options(vcu PRIVATE -fsanitize=address,undefined -fno-sanitize-recover=all
+                           -fno-omit-frame-pointer -g -O1)
+    target_link_options(vcu PRIVATE -fsanitize=address,undefined)
   endif()
 
   # Host program: replays recorded signal vectors through the core.

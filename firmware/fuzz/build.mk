@@ -1,0 +1,51 @@
+# Builds the fuzz harnesses (run.sh calls this; `make -f firmware/fuzz/build.mk` from
+# the repository root works too). Two flavours of the core:
+#  - fuzz: libFuzzer coverage + ASan + UBSan in trap mode. UBSan's runtime handlers
+#    cost about 3x the executions per second under coverage instrumentation; a trap
+#    still stops the run at the first UB and libFuzzer keeps the input;
+#  - diag: ASan + UBSan with the runtime (messages with the check and the line), for
+#    the replay binaries and the self-test.
+# The harness's own files carry no coverage instrumentation (the fuzzer steers by the
+# core's coverage, and the model's branches only mirror the core's) but are built
+# with ASan and UBSan. Nothing is recovered from: -fno-sanitize-recover=all.
+OUT ?= build/fuzz
+CC := clang
+CORE := firmware/vcu_c/core
+FUZZ := firmware/fuzz
+CORE_SRC := $(wildcard $(CORE)/vcu_*.c) $(wildcard $(CORE)/gen/*.c)
+HEADERS := $(wildcard $(CORE)/*.h $(CORE)/gen/*.h $(FUZZ)/*.h)
+WARN := -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wshadow -Wstrict-prototypes \
+        -Wmissing-prototypes
+BASE := -std=c99 -g -O2 -fno-omit-frame-pointer -fno-sanitize-recover=all -I$(CORE) $(WARN)
+SAN := -fsanitize=address,undefined
+FUZZ_CFLAGS := $(BASE) -fsanitize=fuzzer-no-link,address,undefined -fsanitize-trap=undefined
+DIAG_CFLAGS := $(BASE) $(SAN)
+
+core_obj = $(patsubst %.c,$(OUT)/obj/$(1)/%.o,$(notdir $(CORE_SRC)))
+FUZZ_CORE := $(call core_obj,fuzz)
+DIAG_CORE := $(call core_obj,diag)
+H := $(OUT)/obj/harness
+
+BINS := $(OUT)/fuzz_frames $(OUT)/fuzz_calib $(OUT)/fuzz_frames_replay $(OUT)/fuzz_calib_replay \
+        $(OUT)/fuzz_selftest
+all: $(BINS)
+
+vpath %.c $(CORE) $(CORE)/gen
+$(OUT)/obj/fuzz/%.o: %.c $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(FUZZ_CFLAGS) -c $< -o $@
+$(OUT)/obj/diag/%.o: %.c $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(DIAG_CFLAGS) -c $< -o $@
+$(H)/%.o: $(FUZZ)/%.c $(HEADERS)
+	@mkdir -p $(@D)
+	$(CC) $(DIAG_CFLAGS) -c $< -o $@
+
+$(OUT)/fuzz_%: $(H)/fuzz_%.o $(H)/fuzz_vcu.o $(FUZZ_CORE)
+	$(CC) -fsanitize=fuzzer,address,undefined $^ -o $@
+$(OUT)/fuzz_%_replay: $(H)/fuzz_%.o $(H)/fuzz_vcu.o $(H)/replay_main.o $(DIAG_CORE)
+	$(CC) $(SAN) $^ -o $@
+$(OUT)/fuzz_selftest: $(H)/fuzz_selftest.o $(H)/fuzz_vcu.o $(DIAG_CORE)
+	$(CC) $(SAN) $^ -o $@
+
+.PHONY: all

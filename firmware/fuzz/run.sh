@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# `make fuzz`: build the libFuzzer harnesses with clang, prove the checks can fail
+# (fuzz_selftest), then run each harness for FUZZ_SECONDS (or FUZZ_RUNS executions)
+# and print executions, rate and crashes/violations. Exit status 1 on any finding.
+#
+#   FUZZ_SECONDS=60   time per harness (default)
+#   FUZZ_RUNS=N       a number of executions per harness instead of a time
+#   FUZZ_MAX_SECONDS  with FUZZ_RUNS: stop at this time even if the runs are not done
+#   FUZZ_FORK=1       libFuzzer's fork mode with -ignore_crashes: a long run goes on
+#                     past a finding and collects them all (still one process at a time)
+#   FUZZ_WAIVE=R7,..  violations of these rules reported once instead of stopping
+#   FUZZ_TARGETS="frames calib"   which harnesses
+#   FUZZ_OUT=build/fuzz           binaries, corpora (kept between runs), artifacts, logs
+#   CC=clang
+# One process per harness (-jobs/-workers unset): the machine is shared.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+FUZZ_SECONDS=${FUZZ_SECONDS:-60}
+FUZZ_RUNS=${FUZZ_RUNS:-}
+FUZZ_MAX_SECONDS=${FUZZ_MAX_SECONDS:-}
+FUZZ_FORK=${FUZZ_FORK:-}
+export FUZZ_WAIVE=${FUZZ_WAIVE:-}
+FUZZ_TARGETS=${FUZZ_TARGETS:-frames calib}
+OUT=${FUZZ_OUT:-build/fuzz}
+CC=${CC:-clang}
+case "$CC" in *clang*) ;; *) CC=clang ;; esac # libFuzzer is clang's
+command -v "$CC" >/dev/null || { echo "fuzz: $CC missing: apt-get install clang (tools/setup.sh)" >&2; exit 1; }
+
+FUZZ=firmware/fuzz
+mkdir -p "$OUT"
+# build.mk: incremental, one compiler at a time (the machine is shared)
+make --no-print-directory -s -f "$FUZZ/build.mk" OUT="$OUT" CC="$CC"
+
+echo "fuzz: self-test (each rule check must catch a deliberate fault; the seeds must pass clean)"
+"$OUT/fuzz_selftest" "$FUZZ"/seeds/frames/*
+
+export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:symbolize=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+status=0
+for t in $FUZZ_TARGETS; do
+  corpus="$OUT/corpus/$t" artifacts="$OUT/artifacts/$t/" log="$OUT/$t.log"
+  mkdir -p "$corpus" "$artifacts"
+  case $t in frames) max_len=2048 ;; *) max_len=1024 ;; esac
+  if [ -n "$FUZZ_RUNS" ]; then
+    limit=(-runs="$FUZZ_RUNS"); what="$FUZZ_RUNS runs"
+    [ -z "$FUZZ_MAX_SECONDS" ] || { limit+=(-max_total_time="$FUZZ_MAX_SECONDS"); what+=" (at most $FUZZ_MAX_SECONDS s)"; }
+  else
+    limit=(-max_total_time="$FUZZ_SECONDS"); what="${FUZZ_SECONDS} s"
+  fi
+  [ -z "$FUZZ_FORK" ] || { limit+=(-fork=1 -ignore_crashes=1); what+=", fork mode"; }
+  before=$(find "$artifacts" -type f | wc -l)
+  touch "$log.start"
+  echo "fuzz: $t for $what (corpus $corpus, log $log)${FUZZ_WAIVE:+, waived: $FUZZ_WAIVE}"
+  t0=$(date +%s)
+  set +e
+  "$OUT/fuzz_$t" "${limit[@]}" -max_len="$max_len" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
+    -artifact_prefix="$artifacts" "$corpus" "$FUZZ/seeds/$t" >"$log" 2>&1
+  rc=$?
+  set -e
+  secs=$(( $(date +%s) - t0 ))
+  if [ -z "$FUZZ_FORK" ]; then
+    execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
+    cov="$({ grep -o 'cov: [0-9]*' "$log" || true; } | tail -1 | cut -d' ' -f2) edges,"
+  else # fork mode: "#N: cov: C ft: F corp: ... oom/timeout/crash: a/b/c ..."
+    execs=$(sed -n 's/^#\([0-9]*\): cov:.*/\1/p' "$log" | tail -1)
+    cov="$(sed -n 's/^#[0-9]*: cov: \([0-9]*\).*/\1/p' "$log" | tail -1) coverage features,"
+  fi
+  rate=$(( ${execs:-0} / (secs > 0 ? secs : 1) ))
+  found=$(( $(find "$artifacts" -type f | wc -l) - before ))
+  inputs=$(find "$corpus" -type f | wc -l)
+  # (fork mode keeps the children's messages to itself: no count there)
+  waived=""
+  if [ -n "$FUZZ_WAIVE" ] && [ -z "$FUZZ_FORK" ]; then
+    ! grep -q 'waived (FUZZ_WAIVE)' "$log" || waived=" (met a waived finding: $FUZZ_WAIVE)"
+  fi
+  if [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
+    status=1
+    echo "fuzz: $t: ${execs:-?} executions, FAILED (exit $rc, $found new artifact(s) in $artifacts)"
+    grep -m3 -E 'VIOLATION|ERROR: AddressSanitizer|runtime error|ERROR: libFuzzer|SUMMARY' "$log" | sed 's/^/  /' || true
+    # The fuzzing build traps on UB without a message: the replay build names it.
+    for a in $(find "$artifacts" -type f -newer "$log.start" | head -5); do
+      echo "  reproducer: $a"
+      echo "  replay: $OUT/fuzz_${t}_replay $a"
+      ("$OUT/fuzz_${t}_replay" "$a" 2>&1; true) 2>/dev/null | grep -m3 -E 'VIOLATION|runtime error|ERROR: AddressSanitizer' | sed 's/^/    /' || true
+    done
+  else
+    echo "fuzz: $t: ${execs:-?} executions in $secs s ($rate/s), 0 crashes, 0 violations, $cov corpus $inputs inputs$waived"
+  fi
+done
+exit $status
