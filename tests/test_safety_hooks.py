@@ -112,3 +112,25 @@ def test_any_proposal_leaves_within_the_rules(steps):
         assert -chg - tol <= p <= dis + tol, "R7: battery power"
         prev_drive = max(drive, 0)
         clutch_prev = bool(o.clutch_closed)
+
+
+def test_a_trimmed_command_is_held_to_the_margin_of_what_it_still_moves():
+    """Found by the calibration fuzzer: the battery rule took its margin from the
+    proposal (3 % of the power moved). Once regeneration was trimmed to 0, the ISG's
+    charge was still judged with the margin of the motor's power that was gone."""
+    state = C.create_string_buffer(LIB.vcu_sizeof_safety())
+    LIB.vcu_safety_init(state)
+    i = RawInputs(valid=SRC_ALL, acc_pedal_pml=0, brk_pedal_pml=0, tm_spd_rpm=1000, eng_spd_rpm=2000,
+                  tm_trq_mot_max_dNm=30000, tm_trq_gen_max_dNm=30000, isg_trq_mot_max_dNm=6000,
+                  isg_trq_gen_max_dNm=6000, p_dis_max_hW=1500, p_chg_max_hW=142,
+                  tm_trq_act_dNm=0, isg_trq_act_dNm=0, eng_trq_act_dNm=0)
+    LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(C.c_uint32(0)))
+    # series charging at 2000 rpm (-18.8 kW electric) plus regeneration (-28 kW)
+    o = RawOutputs(tm_trq_dNm=-3000, isg_trq_dNm=-1000, eng_trq_dNm=1000, eng_spd_req_rpm=2000, eng_on=1)
+    LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
+    p_tm, p_isg = elec_kw(o.tm_trq_dNm, 1000), elec_kw(o.isg_trq_dNm, 2000)
+    chg = 14.2 + 3.0  # the BMS allowance plus the auxiliary load it feeds
+    tol = 0.5 + 0.03 * (abs(p_tm) + abs(p_isg)) + 0.02
+    assert o.tm_trq_dNm == 0, "regeneration goes first"
+    assert p_tm + p_isg >= -(chg + tol), f"{p_tm + p_isg:.2f} kW into a battery taking {chg} kW"
+    assert o.isg_trq_dNm < 0 and o.eng_trq_dNm <= -o.isg_trq_dNm, "the APU still charges, balanced"

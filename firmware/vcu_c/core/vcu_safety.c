@@ -280,6 +280,26 @@ static int16_t trim_dNm(int16_t trq_dNm, int32_t mag_dNm)
     return (int16_t)((trq_dNm < 0) ? -mag : mag);
 }
 
+/* R7's margin for a pair of electric powers: the estimate is as good as the maps behind
+ * the strategy's APU table, so an absolute part plus a share of the power moved keeps
+ * the rule out of normal driving. It is taken from the torques being judged (after any
+ * trim), so a trimmed command is held to the margin of what it now moves. */
+static int32_t battery_tol_W(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W)
+{
+    const int32_t moved_W = vcu_add_sat(vcu_abs_i32(p_tm_W), vcu_abs_i32(p_isg_W));
+    return vcu_add_sat((int32_t)cal->bms_pwr_tol_hW * 100, vcu_muldiv(moved_W, cal->bms_pwr_tol_pct, 100));
+}
+
+static uint8_t over_discharge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W, int32_t dis_W)
+{
+    return (uint8_t)(vcu_add_sat(p_tm_W, p_isg_W) > vcu_add_sat(dis_W, battery_tol_W(cal, p_tm_W, p_isg_W)));
+}
+
+static uint8_t over_charge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W, int32_t chg_W)
+{
+    return (uint8_t)(vcu_add_sat(p_tm_W, p_isg_W) < -vcu_add_sat(chg_W, battery_tol_W(cal, p_tm_W, p_isg_W)));
+}
+
 /* R7: the machines' electric power within the BMS limits (both 0 when the limits
  * frame is lost); drive motor first, then the ISG with the engine it balances. */
 static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd)
@@ -293,23 +313,18 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
     const int32_t n_isg = (cmd->clutch_closed != 0u) ? n_tm : (int32_t)cmd->eng_spd_req_rpm;
     const int32_t p_isg = elec_W(cmd->isg_trq_dNm, n_isg, cal);
     const int32_t p_tm = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-    /* The estimate is as good as the maps behind the strategy's APU table: a margin,
-     * absolute plus a share of the power moved, keeps the rule out of normal driving. */
-    const int32_t moved_W = vcu_add_sat(vcu_abs_i32(p_tm), vcu_abs_i32(p_isg));
-    const int32_t tol_W =
-        vcu_add_sat((int32_t)cal->bms_pwr_tol_hW * 100, vcu_muldiv(moved_W, cal->bms_pwr_tol_pct, 100));
-    if (vcu_add_sat(p_tm, p_isg) > vcu_add_sat(dis_W, tol_W)) {
+    if (over_discharge(cal, p_tm, p_isg, dis_W) != 0u) {
         if (p_tm > 0) {
             const int32_t room = vcu_sub_sat(dis_W, p_isg);
             cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 0u, cal));
         }
-        if ((vcu_add_sat(elec_W(cmd->tm_trq_dNm, n_tm, cal), p_isg) > vcu_add_sat(dis_W, tol_W)) &&
+        if ((over_discharge(cal, elec_W(cmd->tm_trq_dNm, n_tm, cal), p_isg, dis_W) != 0u) &&
             (cmd->isg_trq_dNm > 0)) {
             cmd->isg_trq_dNm = 0;
         }
     }
     const int32_t p_tm2 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-    if (vcu_add_sat(p_tm2, p_isg) < -vcu_add_sat(chg_W, tol_W)) {
+    if (over_charge(cal, p_tm2, p_isg, chg_W) != 0u) {
         if (p_tm2 < 0) {
             /* Less regeneration (also a motor pushing forward while the bus rolls back:
              * that generates too); rule R2 hands lost braking to the friction brake. */
@@ -317,7 +332,7 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
             cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 1u, cal));
         }
         const int32_t p_tm3 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-        if ((vcu_add_sat(p_tm3, p_isg) < -vcu_add_sat(chg_W, tol_W)) && (cmd->isg_trq_dNm < 0)) {
+        if ((over_charge(cal, p_tm3, p_isg, chg_W) != 0u) && (cmd->isg_trq_dNm < 0)) {
             const int32_t room = vcu_add_sat(chg_W, p_tm3);
             const int32_t isg_gen = trq_for_elec_dNm(room, n_isg, 1u, cal);
             const int32_t cut = -(int32_t)cmd->isg_trq_dNm - vcu_min_i32(isg_gen, -(int32_t)cmd->isg_trq_dNm);
