@@ -271,6 +271,50 @@ def test_a_bad_calibration_is_rejected_without_starting(lib, field, value):
     assert lib.vcu_task_10ms(ctx) == VCU_ERR_STATE
 
 
+# Each condition of each calibration rule broken on its own (the others hold at the
+# default): the check refuses it and names the rule by the field that broke it.
+CALIB_BREAKS = [
+    ({"soc_cs_c01pct": 6500}, "soc_cs_c01pct"), ({"soc_cd_c01pct": 10001}, "soc_cd_c01pct"),
+    ({"soc_cs_margin_c01pct": 3500}, "soc_cs_margin_c01pct"), ({"v_clutch_off_c01kmh": 4201}, "v_clutch_off"),
+    ({"v_clutch_regen_min_c01kmh": 3801}, "v_clutch_regen_min"), ({"eng_spd_max_rpm": 1200}, "eng_spd_max_rpm"),
+    ({"brk_trq_max_Nm": 0}, "brk_trq_max_Nm"), ({"pedal_deadband_pml": 50}, "pedal_deadband_pml"),
+    ({"pedal_both_pml": 1000}, "pedal_both_pml < 1000"), ({"regen_pedal_fade_start_pml": 900}, "regen_pedal_fade"),
+    ({"regen_pedal_fade_end_pml": 1001}, "regen_pedal_fade"), ({"regen_trq_max_dNm": -1}, "regen_trq_max_dNm"),
+    ({"apu_pwr_min_hW": 0}, "apu_pwr_min_hW"), ({"apu_pwr_min_hW": 451}, "apu_pwr_max_hW"),
+    ({"eta_elec_pct": 101}, "eta_elec_pct"), ({"e2e_max_counter_step": 0}, "e2e_max_counter_step"),
+    ({"e2e_fault_frames": 0}, "e2e_fault_frames"), ({"e2e_fault_frames": 255}, "e2e_fault_frames"),
+    ({"soc_jump_confirm_frames": 0}, "debounce"), ({"spd_plaus_steps": 0}, "debounce"),
+    ({"eng_spd_plaus_steps": 0}, "debounce"), ({"trq_mon_steps": 0}, "debounce"),
+    ({"regen_spd_min_rpm": -1}, "regen_spd_min_rpm"), ({"clutch_hold_min_rpm": -1}, "clutch_hold_min_rpm"),
+    ({"clutch_hold_min_rpm": 1201}, "clutch_hold_min_rpm"), ({"drive_rate_max_dNm_per_step": 0}, "drive_rate"),
+    ({"trq_mon_tol_pct": 101}, "trq_mon_tol_pct"), ({"bms_pwr_tol_pct": 101}, "bms_pwr_tol_pct"),
+    ({"charge_spd_max_c01kmh": 301}, "charge_spd_max"), ({"eng_spd_plaus_rpm": 0}, "eng_spd_plaus_rpm"),
+]
+
+
+@pytest.mark.parametrize(("change", "named"), CALIB_BREAKS, ids=[next(iter(c)) for c, _ in CALIB_BREAKS])
+def test_each_condition_of_the_calibration_check_is_enforced(lib, change, named):
+    cal = Vcu.default_calib(lib)
+    for field, value in change.items():
+        setattr(cal, field, value)
+    assert lib.vcu_calib_check(C.byref(cal)) == VCU_ERR_CALIB
+    assert named in lib.vcu_calib_problem(C.byref(cal)).decode()
+
+
+def test_the_calibration_check_accepts_its_boundaries(lib):
+    """The rules' edges that are allowed (<= and >= rather than < and >)."""
+    cal = Vcu.default_calib(lib)
+    for field, value in {"soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4200, "v_clutch_regen_min_c01kmh": 3800,
+                         "regen_pedal_fade_end_pml": 1000, "regen_trq_max_dNm": 0, "apu_pwr_min_hW": 450,
+                         "eta_elec_pct": 100, "e2e_max_counter_step": 14, "e2e_fault_frames": 254,
+                         "regen_spd_min_rpm": 0, "clutch_hold_min_rpm": 1200, "trq_mon_tol_pct": 100,
+                         "bms_pwr_tol_pct": 100, "charge_spd_max_c01kmh": 300}.items():
+        setattr(cal, field, value)
+    assert lib.vcu_calib_problem(C.byref(cal)) == b"" and lib.vcu_calib_check(C.byref(cal)) == 0
+    cal.eta_elec_pct, cal.clutch_hold_min_rpm = 50, 0
+    assert lib.vcu_calib_check(C.byref(cal)) == 0
+
+
 def test_default_calibration_passes_its_check(lib):
     cal = Vcu.default_calib(lib)
     assert lib.vcu_calib_check(C.byref(cal)) == 0 and lib.vcu_calib_problem(C.byref(cal)) == b""
