@@ -1,0 +1,474 @@
+"""The safety layer's hooks at the exact edges of its rules: the cases that `make
+mutation` showed untested in vcu_safety.c (docs/mutation.md names each mutant). Each
+expectation comes from the rule as docs/safety.md states it, with the numbers worked
+out here by hand (electric power = torque x speed, divided by the efficiency when
+motoring, multiplied when generating)."""
+
+from __future__ import annotations
+
+import ctypes as C
+import math
+
+import pytest
+
+from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+
+LIB = load_library()
+LIB.vcu_sizeof_safety.restype = C.c_uint32
+LIB.vcu_safety_init.argtypes = [C.c_void_p]
+LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
+LIB.vcu_safety_rx.restype = C.c_uint16
+LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+CAL = Vcu.default_calib(LIB)
+ETA = CAL.eta_elec_pct / 100
+AUX_W = CAL.aux_pwr_hW * 100
+TOL_W = CAL.bms_pwr_tol_hW * 100
+
+
+def mech_w(trq_dNm: int, rpm: int) -> float:
+    return trq_dNm / 10 * rpm * math.pi / 30
+
+
+def elec_w(trq_dNm: int, rpm: int) -> float:
+    m = mech_w(trq_dNm, rpm)
+    return m / ETA if m > 0 else m * ETA
+
+
+class Layer:
+    """The two hooks on one state, as vcu_step calls them: rx, then tx on a proposal."""
+
+    def __init__(self, fill: int = 0) -> None:
+        self.state = C.create_string_buffer(bytes([fill]) * LIB.vcu_sizeof_safety())
+        LIB.vcu_safety_init(self.state)
+        self.faults = 0
+
+    def rx(self, **inp: int) -> int:
+        f = C.c_uint32(0)
+        self.inp = healthy(**inp)
+        acc = LIB.vcu_safety_rx(self.state, C.byref(CAL), C.byref(self.inp), C.byref(f))
+        self.faults = f.value
+        return acc
+
+    def tx(self, **prop: int) -> RawOutputs:
+        o = RawOutputs(**prop)
+        LIB.vcu_safety_tx(self.state, C.byref(CAL), C.byref(self.inp), C.byref(o))
+        return o
+
+    def step(self, inp: dict, prop: dict) -> RawOutputs:
+        self.rx(**inp)
+        return self.tx(**prop)
+
+
+def healthy(**kw: int) -> RawInputs:
+    """Every source fresh, generous limits, rolling forward at 1000 rpm, pedals up."""
+    base = dict(valid=SRC_ALL, acc_pedal_pml=0, brk_pedal_pml=0, tm_spd_rpm=1000, eng_spd_rpm=0,
+                tm_trq_mot_max_dNm=30000, tm_trq_gen_max_dNm=30000, isg_trq_mot_max_dNm=6000,
+                isg_trq_gen_max_dNm=6000, p_dis_max_hW=3000, p_chg_max_hW=3000)
+    base.update(kw)
+    return RawInputs(**base)
+
+
+def released_layer(**inp: int) -> Layer:
+    """A layer that has seen the accelerator released with everything healthy."""
+    s = Layer()
+    s.step(dict(inp, acc_pedal_pml=0), {})
+    return s
+
+
+# R5: the driver's release and the latches.
+
+
+def test_init_on_dirty_memory_behaves_as_on_clean_memory():
+    """A warm reset on an MCU does not clear RAM: vcu_safety_init must set every field
+    (mutant: the zeroing statement deleted)."""
+    runs = []
+    for fill in (0x00, 0xA5, 0xFF):
+        s = Layer(fill)
+        outs = []
+        for acc in (0, 300, 300, 300):
+            o = s.step({"acc_pedal_pml": acc}, {"tm_trq_dNm": 800})
+            outs.append((o.tm_trq_dNm, o.brk_fric_daNm, o.fault_flags))
+        runs.append(outs)
+    assert runs[0] == runs[1] == runs[2]
+    assert runs[0][0][2] & Fault.DRIVER_RELEASE == 0 and runs[0][1][0] == 800
+
+
+def test_an_accelerator_exactly_at_the_deadband_counts_as_released():
+    """released = acc <= pedal_deadband_pml (mutant: < )."""
+    s = Layer()
+    s.rx(acc_pedal_pml=CAL.pedal_deadband_pml)
+    assert s.tx(tm_trq_dNm=500).tm_trq_dNm == 500, "the release at the deadband was seen"
+    t = Layer()
+    t.rx(acc_pedal_pml=CAL.pedal_deadband_pml + 1)
+    assert t.tx(tm_trq_dNm=500).tm_trq_dNm == 0, "just above it is not a release"
+
+
+def test_both_pedals_exactly_at_the_threshold_is_no_override():
+    """The override needs both pedals above pedal_both_pml (mutants: > -> >= on either)."""
+    for acc, brk, override in ((50, 50, False), (51, 50, False), (50, 51, False), (51, 51, True)):
+        s = released_layer()
+        s.rx(acc_pedal_pml=acc, brk_pedal_pml=brk)
+        assert bool(s.faults & Fault.PEDAL_BOTH) == override, (acc, brk)
+
+
+def test_a_lost_pedal_frame_keeps_the_last_fresh_values():
+    """Fields of a lost source are stale: the layer keeps the brake and the accelerator
+    state of the last fresh frame (mutant: the pedal block run on a lost frame)."""
+    s = released_layer()
+    s.rx(valid=SRC_ALL & ~Src.PEDAL, acc_pedal_pml=1023, brk_pedal_pml=1000)
+    assert s.faults & (Fault.ACC_RANGE | Fault.PEDAL_BOTH) == 0, "no fault from a stale image"
+    o = s.tx(tm_trq_dNm=-500)
+    assert o.brk_fric_daNm == 0, "the last fresh brake value was 0"
+
+
+# R7: the trimmed torque is the one whose electric power fills the room exactly.
+
+
+def trq_for_w(p_w: float, rpm: int) -> float:
+    """Shaft torque (dNm) for a mechanical power at a speed."""
+    return p_w / (rpm * math.pi / 30) * 10
+
+
+def test_discharge_trim_fills_the_room_left_by_a_motoring_isg():
+    """Drive motor over the discharge limit while the ISG cranks the APU (motoring,
+    clutch open): the motor keeps exactly dis - P_isg, P_isg = mech / eta."""
+    s = released_layer(tm_spd_rpm=2000, p_dis_max_hW=400)
+    s.rx(tm_spd_rpm=2000, p_dis_max_hW=400)
+    o = s.tx(tm_trq_dNm=1500, isg_trq_dNm=500, eng_spd_req_rpm=1000, eng_on=1)
+    dis = 40000 - AUX_W
+    room = dis - mech_w(500, 1000) / ETA
+    assert o.isg_trq_dNm == 500, "the cranking ISG keeps its torque: the motor gives way"
+    assert o.tm_trq_dNm == pytest.approx(trq_for_w(room * ETA, 2000), abs=2)
+
+
+def test_discharge_over_with_the_motor_at_rest_cuts_a_motoring_isg():
+    """Nothing left to take from the drive motor (it regenerates): a motoring ISG whose
+    draw alone passes the limit is cut to 0."""
+    s = released_layer(tm_spd_rpm=2000, p_dis_max_hW=60)
+    s.rx(tm_spd_rpm=2000, p_dis_max_hW=60)
+    o = s.tx(tm_trq_dNm=-100, isg_trq_dNm=600, eng_spd_req_rpm=1500, eng_on=1)
+    assert o.isg_trq_dNm == 0 and o.tm_trq_dNm == -100
+
+
+def test_charge_trim_fills_the_room_left_by_a_generating_isg():
+    """Regeneration over the charge limit while the APU charges: the motor keeps exactly
+    chg - |P_isg|, P_isg = mech x eta when generating; it brakes with friction for the rest."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=2000, p_chg_max_hW=400)
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=2000, p_chg_max_hW=400, brk_pedal_pml=300)
+    o = s.tx(tm_trq_dNm=-6000, isg_trq_dNm=-800, eng_trq_dNm=800, eng_spd_req_rpm=2000, eng_on=1)
+    chg = 40000 + AUX_W
+    room = chg + mech_w(-800, 2000) * ETA
+    assert o.isg_trq_dNm == -800 and o.eng_trq_dNm == 800, "the APU keeps charging"
+    assert o.tm_trq_dNm == pytest.approx(-trq_for_w(room / ETA, 1500), abs=2)
+
+
+def test_the_battery_margin_is_absolute_plus_a_share_of_the_power_moved():
+    """Just inside 0.5 kW + 3 % of the power moved nothing changes; just outside, the
+    rule trims to the limit itself."""
+    rpm, p_dis_hW = 2000, 1100
+    dis = p_dis_hW * 100 - AUX_W
+    edge_w = (dis + TOL_W) / (1 - CAL.bms_pwr_tol_pct / 100)  # p = dis + 500 W + 3 % of p
+    edge_dNm = trq_for_w(edge_w * ETA, rpm)
+    for want, trimmed in ((math.floor(edge_dNm) - 2, False), (math.ceil(edge_dNm) + 2, True)):
+        s = released_layer(tm_spd_rpm=rpm, p_dis_max_hW=p_dis_hW)
+        for ramp in (1400, 2800, 4200):  # within R8's rate, below the limit
+            s.step({"tm_spd_rpm": rpm, "p_dis_max_hW": p_dis_hW}, {"tm_trq_dNm": ramp})
+        s.rx(tm_spd_rpm=rpm, p_dis_max_hW=p_dis_hW)
+        o = s.tx(tm_trq_dNm=want)
+        expect = trq_for_w(dis * ETA, rpm) if trimmed else want
+        assert o.tm_trq_dNm == pytest.approx(expect, abs=2), (want, trimmed)
+
+
+# Torque monitoring: the envelope of the last three commands +- (50 Nm + 10 %), an
+# up/down counter of trq_mon_steps.
+
+
+def monitor_run(cmds: list[int], act: int, steps: int, layer: Layer | None = None) -> list[bool]:
+    """Command the drive motor in a cycle of `cmds`, the motor reporting `act`; the
+    TORQUE_MON flag after each step."""
+    s = layer or released_layer()
+    flags = []
+    for k in range(steps):
+        s.rx(tm_trq_act_dNm=act)
+        o = s.tx(tm_trq_dNm=cmds[k % len(cmds)])
+        flags.append(bool(o.fault_flags & Fault.TORQUE_MON))
+    return flags
+
+
+def test_torque_monitoring_tolerance_edges():
+    """The span is that of the last three commands (not two, not one), widened by the
+    tolerance, taken on the larger magnitude; the edge itself agrees."""
+    cmds = [1000, 2000, 3000]
+    tol = CAL.trq_mon_tol_dNm + 3000 * CAL.trq_mon_tol_pct // 100
+    n = CAL.trq_mon_steps
+    # warm up the history so the envelope holds the three commands from the start
+    for act, fault in ((1000 - tol, False), (1000 - tol - 1, True), (3000 + tol, False), (3000 + tol + 1, True)):
+        s = released_layer()
+        for c in cmds:
+            s.step({"tm_trq_act_dNm": c}, {"tm_trq_dNm": c})
+        flags = monitor_run(cmds, act, 3 * n, s)
+        assert any(flags) == fault, (act, fault)
+
+
+@pytest.mark.parametrize("machine", ["tm", "isg", "eng"])
+def test_torque_monitoring_detects_in_exactly_its_steps_and_recovers_as_long(machine):
+    """Detection after trq_mon_steps deviating steps, not one earlier; the counter is
+    capped there, so after a long deviation it takes as many agreeing steps again
+    before the fault can clear (with the accelerator released), for each machine."""
+    n = CAL.trq_mon_steps
+    s = released_layer()
+    for _ in range(3):
+        s.step({}, {})
+    flags = []
+    for _ in range(3 * n):  # the machine reports 200 Nm it was never asked for
+        s.rx(**{f"{machine}_trq_act_dNm": 2000})
+        flags.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
+    assert flags.index(True) == n - 1, "detected at the n-th deviating step"
+    back = []
+    for _ in range(2 * n):
+        s.rx()
+        back.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
+    assert back.index(False) == n - 1, "cleared once the counter is back at 0"
+
+
+def test_torque_monitoring_envelope_follows_the_newest_command():
+    """A ramp down (up): the newest command is the envelope's low (high) end, and an
+    actual right at it minus (plus) the tolerance agrees at every step."""
+    for sign in (-1, 1):
+        s = released_layer()
+        cmds = [3000 + sign * 100 * k for k in range(30)] if sign > 0 else [5000 - 100 * k for k in range(30)]
+        hist: list[int] = []
+        for k, c in enumerate(cmds):
+            if len(hist) == 3:
+                lo, hi = min(hist), max(hist)
+                tol = CAL.trq_mon_tol_dNm + max(abs(lo), abs(hi)) * CAL.trq_mon_tol_pct // 100
+                act = hi + tol if sign > 0 else lo - tol
+            else:
+                act = c
+            s.rx(tm_trq_act_dNm=act)
+            o = s.tx(tm_trq_dNm=c)
+            assert o.fault_flags & Fault.TORQUE_MON == 0, (sign, k)
+            hist = [o.tm_trq_dNm, *hist][:3]
+        assert hist[0] == cmds[-1], "the ramp passed unclamped at its end"
+
+
+@pytest.mark.parametrize("machine", ["tm", "isg", "eng"])
+def test_each_machine_has_its_own_torque_monitor(machine):
+    """One machine deviating, the other two agreeing: detected in trq_mon_steps, so the
+    agreeing ones do not count the deviating one down."""
+    s = released_layer()
+    flags = []
+    for _ in range(2 * CAL.trq_mon_steps):
+        s.rx(**{f"{machine}_trq_act_dNm": 2000})
+        flags.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
+    assert flags.index(True) == CAL.trq_mon_steps - 1
+
+
+# R4b: the ECU's engine speed against the shaft while the clutch is closed.
+
+
+def clutched(eng_offsets: list[int], shaft: int = 1500) -> list[bool]:
+    """Clutch closed from the first step; the ECU reports shaft + offset (cycled over
+    40 steps); the ENG_SPEED_IMPLAUSIBLE flag after each step."""
+    s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+    flags = []
+    for k in range(40):
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft + eng_offsets[k % len(eng_offsets)])
+        o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=shaft)
+        flags.append(bool(o.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE))
+    return flags
+
+
+def test_engine_speed_check_starts_three_steps_after_the_clutch_closes():
+    """docs/safety.md: compared once the clutch has been closed 3 steps, debounced over
+    eng_spd_plaus_steps: a disagreeing ECU is found 130 ms after the clutch closes."""
+    flags = clutched([CAL.eng_spd_plaus_rpm + 1])
+    assert flags.index(True) == 3 + CAL.eng_spd_plaus_steps - 1
+
+
+def test_engine_speed_check_edge_and_up_down_counter():
+    """A difference of exactly eng_spd_plaus_rpm agrees; a disagreement every other
+    step never adds up (the counter goes down on agreeing steps)."""
+    assert not any(clutched([CAL.eng_spd_plaus_rpm]))
+    assert not any(clutched([-CAL.eng_spd_plaus_rpm]))
+    assert not any(clutched([CAL.eng_spd_plaus_rpm + 1, 0]))
+    assert any(clutched([-CAL.eng_spd_plaus_rpm - 1]))
+
+
+def test_engine_speed_counter_returns_to_zero():
+    """One disagreeing step, one agreeing, then nine disagreeing: the count is 9, short
+    of the 10 that detect (a counter that stopped at 1 would detect)."""
+    d = CAL.eng_spd_plaus_rpm + 1
+    offsets = [0, 0, 0, d, 0] + [d] * (CAL.eng_spd_plaus_steps - 1) + [0] * 40
+    assert not any(clutched(offsets))
+
+
+def test_engine_speed_fault_recovers_only_after_a_release_and_rearms_fully():
+    """ENG_SPEED_IMPLAUSIBLE opens the clutch; it stays set while the accelerator is
+    pressed, clears on the release, and the next disagreement takes the full 13 steps
+    to be found again (the counter was cleared with the fault)."""
+    shaft, d = 1500, CAL.eng_spd_plaus_rpm + 1
+    s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+    flags = []
+    for _ in range(20):
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft + d, acc_pedal_pml=300)
+        o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=shaft)
+        flags.append(bool(o.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE))
+    assert flags.index(True) == 12 and all(flags[12:]) and o.clutch_closed == 0
+    for _ in range(5):  # pressed: the fault holds, though nothing is compared
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft, acc_pedal_pml=300)
+        assert s.tx().fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE
+    s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+    assert s.tx().fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE == 0, "released: cleared"
+    again = []
+    for _ in range(20):
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft + d)
+        o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=shaft)
+        again.append(bool(o.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE))
+    assert again.index(True) == 12
+
+
+# Safe stop, brake priority and the engine side: exact commands.
+
+APU = dict(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=900, isg_trq_dNm=-900)  # series, clutch open
+
+
+def test_safe_stop_commands_exactly_nothing():
+    """docs/safety.md R5: every torque 0, engine off (no speed request), clutch open,
+    work mode SAFE, no series sub-mode."""
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~Src.BMS)
+    o = s.tx(tm_trq_dNm=-400, work_mode=3, series_sub=2, **APU)
+    assert (o.tm_trq_dNm, o.isg_trq_dNm, o.eng_trq_dNm, o.eng_spd_req_rpm, o.eng_on, o.clutch_closed) == (0,) * 6
+    assert (o.work_mode, o.series_sub) == (0, 0) and o.fault_flags & Fault.SAFE_STOP
+
+
+def test_braking_leaves_the_apu_charging_with_the_clutch_open():
+    """R1 takes torque towards the wheels only: an APU on its own shaft keeps charging."""
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800, brk_pedal_pml=400)
+    o = s.tx(tm_trq_dNm=600, **APU)
+    assert o.tm_trq_dNm == 0 and (o.eng_trq_dNm, o.isg_trq_dNm) == (900, -900)
+
+
+def test_braking_with_the_clutch_closed_stops_the_engine_torque():
+    """R1 clutched: engine torque 0 even when the ISG would cancel it at the wheels."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=400)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, eng_trq_dNm=1000, isg_trq_dNm=-1000, tm_trq_dNm=-500)
+    assert o.clutch_closed == 1 and o.eng_trq_dNm == 0 and o.isg_trq_dNm == -1000 and o.tm_trq_dNm == -500
+
+
+def test_the_apu_isg_absorbs_what_the_engine_gives():
+    """Clutch open: a generating ISG is set to absorb exactly the engine's torque; the
+    engine gives no more than the ISG absorbs; a cranking ISG (motoring) is left as is."""
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800)
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=700, isg_trq_dNm=-1200)
+    assert (o.eng_trq_dNm, o.isg_trq_dNm) == (700, -700)
+    s.rx(eng_spd_rpm=1800)
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=1300, isg_trq_dNm=-800)
+    assert (o.eng_trq_dNm, o.isg_trq_dNm) == (800, -800)
+    s.rx(eng_spd_rpm=0)
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=400)
+    assert (o.eng_trq_dNm, o.isg_trq_dNm, o.eng_on) == (0, 400, 1), "cranking"
+
+
+@pytest.mark.parametrize("lost", [Src.ENG, Src.ISG])
+def test_engine_side_lost_means_engine_and_isg_off(lost):
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~lost)
+    o = s.tx(tm_trq_dNm=300, **APU)
+    assert (o.eng_trq_dNm, o.isg_trq_dNm, o.eng_on, o.eng_spd_req_rpm, o.clutch_closed) == (0, 0, 0, 0, 0)
+    assert o.tm_trq_dNm == 300, "electric drive goes on"
+
+
+def test_engine_off_requests_no_speed():
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800)
+    o = s.tx(eng_on=0, eng_spd_req_rpm=1500, eng_trq_dNm=500, isg_trq_dNm=-500)
+    assert (o.eng_trq_dNm, o.eng_spd_req_rpm) == (0, 0)
+
+
+def test_clutch_and_fuel_edges_are_inclusive():
+    """The clutch closes at exactly eng_spd_min_rpm and holds at exactly
+    clutch_hold_min_rpm; fuel flows with the ECU at exactly eng_spd_min_rpm."""
+    lo, hold = CAL.eng_spd_min_rpm, CAL.clutch_hold_min_rpm
+    for shaft, closes in ((lo, True), (lo - 1, False)):
+        s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+        assert s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=shaft).clutch_closed == int(closes), shaft
+    for shaft, holds in ((hold, True), (hold - 1, False)):
+        s = released_layer(tm_spd_rpm=lo, eng_spd_rpm=lo)
+        s.step({"tm_spd_rpm": lo, "eng_spd_rpm": lo}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": lo})
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+        assert s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=shaft).clutch_closed == int(holds), shaft
+    for ecu, fuel in ((lo, 600), (lo - 1, 0)):
+        s = released_layer(eng_spd_rpm=ecu)
+        s.rx(eng_spd_rpm=ecu)
+        assert s.tx(eng_on=1, eng_spd_req_rpm=1500, eng_trq_dNm=600, isg_trq_dNm=-600).eng_trq_dNm == fuel, ecu
+
+
+# R8 and R2 count what reaches the wheels through a closed clutch.
+
+
+def test_drive_rate_counts_engine_and_isg_through_the_clutch():
+    """From 0, engine 1000 + ISG 1000 dNm clutched is 200 Nm at the wheels: R8 allows
+    150 Nm, taken from the engine first."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, eng_trq_dNm=1000, isg_trq_dNm=1000)
+    step = CAL.drive_rate_max_dNm_per_step
+    assert o.eng_trq_dNm + o.isg_trq_dNm + o.tm_trq_dNm == step
+    assert o.isg_trq_dNm == 1000 and o.eng_trq_dNm == step - 1000
+
+
+def test_friction_counts_isg_regeneration_through_the_clutch():
+    """R2: friction = pedal demand - regeneration at the wheels, the ISG's included."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=300)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, isg_trq_dNm=-1000, tm_trq_dNm=-3000)
+    demand = 300 * CAL.brk_trq_max_Nm // 100
+    assert o.brk_fric_daNm == (demand - 4000) * 533 // 10000
+
+
+# R6: the reported limits, a lost limits frame meaning 0.
+
+
+def test_lost_machine_limits_allow_no_torque_either_way():
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~Src.TM_LIM)
+    assert s.tx(tm_trq_dNm=-700).tm_trq_dNm == 0, "no regeneration without TMC_Limits"
+    s = released_layer(eng_spd_rpm=1800)
+    s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~Src.ISG_LIM)
+    o = s.tx(**APU)
+    assert (o.isg_trq_dNm, o.eng_trq_dNm) == (0, 0), "no ISG torque without ISG_Limits (and the engine follows)"
+
+
+def test_machine_torques_are_clamped_at_exactly_the_reported_limits():
+    s = released_layer(eng_spd_rpm=1800, isg_trq_gen_max_dNm=650, tm_trq_gen_max_dNm=1100)
+    s.rx(eng_spd_rpm=1800, isg_trq_gen_max_dNm=650, tm_trq_gen_max_dNm=1100)
+    o = s.tx(tm_trq_dNm=-1500, eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=900, isg_trq_dNm=-900)
+    assert (o.tm_trq_dNm, o.isg_trq_dNm, o.eng_trq_dNm) == (-1100, -650, 650)
+    s.rx(eng_spd_rpm=1800, isg_trq_mot_max_dNm=250)
+    assert s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=400).isg_trq_dNm == 250
+
+
+def test_engine_torque_within_its_full_load_curve_at_the_speed_it_turns():
+    """Clutch open: at the ECU's speed (1800 rpm -> 779.9 Nm); clutch closed: at the
+    shaft's (2100 rpm -> 668.4 Nm), not at a lagging ECU value."""
+    s = released_layer(eng_spd_rpm=1800, isg_trq_gen_max_dNm=9000)
+    s.rx(eng_spd_rpm=1800, isg_trq_gen_max_dNm=9000)
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=9000, isg_trq_dNm=-9000)
+    assert o.eng_trq_dNm == 7799
+    shaft = 2100
+    s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+    clutched_cmd = {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": shaft}
+    for eng in (1500, 3000, 4500, 6000, 7500):  # ramp within R8
+        s.step({"tm_spd_rpm": shaft, "eng_spd_rpm": shaft}, dict(clutched_cmd, eng_trq_dNm=eng))
+    s.rx(tm_spd_rpm=shaft, eng_spd_rpm=1800)
+    o = s.tx(**clutched_cmd, eng_trq_dNm=9000)
+    assert o.clutch_closed == 1 and o.eng_trq_dNm == 6684
