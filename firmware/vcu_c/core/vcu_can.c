@@ -19,11 +19,14 @@ static uint32_t sat_inc_u32(uint32_t x)
     return (x < UINT32_MAX) ? (x + 1u) : x;
 }
 
-/* Decode into the input image. A component reporting a fault counts as lost. */
+/* Decode into the input image. A component reporting a fault counts as lost. Called
+ * only for the messages rx_source admits, each with its case: the default stays for
+ * MISRA (16.4) and cannot be taken, so its branch is excluded from the coverage figure
+ * (docs/safety.md, "Coverage exclusions"). */
 static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
 {
     vcu_inputs_t *in = &v->rx_in;
-    switch (idx) {
+    switch (idx) { /* GCOVR_EXCL_BR_LINE: default unreachable behind rx_source */
     case PHSB_MSG_DRV_PEDAL: {
         phsb_drv_pedal_t m;
         phsb_drv_pedal_unpack(&m, buf);
@@ -118,7 +121,12 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
         buf[i] = data[i];
     }
     vcu_rx_slot_t *slot = &v->rx[idx];
-    if (info->e2e != 0u) {
+    /* Every message the VCU receives carries the alive counter and checksum (a test
+     * checks the DBC), so the other branch cannot be taken. It stays: checking such a
+     * message anyway would judge bytes that are no counter or checksum (and read
+     * outside a one-byte frame). Excluded from the coverage figure (docs/safety.md,
+     * "Coverage exclusions"). */
+    if (info->e2e != 0u) { /* GCOVR_EXCL_BR_LINE: every input is E2E-protected */
         const uint8_t counter = vcu_e2e_counter(buf, dlc);
         const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
         /* A new sequence starts with the first frame ever and after a timeout (the
@@ -162,12 +170,21 @@ static uint16_t rx_valid_mask(const vcu_t *v)
     return valid;
 }
 
-static void tx_push(vcu_t *v, uint32_t idx, const uint8_t buf[8])
+/* The frames one task sends, each in a fixed slot of the queue: the two commands every
+ * task, status and diagnostics every VCU_Status cycle. The slots are constant indices
+ * and the queue is checked here, at compile time, to hold them all: no run-time guard
+ * is needed. */
+#define TX_SLOT_PTCMD  0u
+#define TX_SLOT_AUXCMD 1u
+#define TX_SLOT_STATUS 2u
+#define TX_SLOT_DIAG   3u
+#define TX_SLOTS       4u
+#if VCU_TX_QUEUE_LEN < TX_SLOTS
+#error "VCU_TX_QUEUE_LEN must hold every frame one task sends (TX_SLOTS)"
+#endif
+
+static void tx_put(vcu_t *v, vcu_frame_t *f, uint32_t idx, const uint8_t buf[8])
 {
-    if (v->tx_len >= VCU_TX_QUEUE_LEN) {
-        return; /* cannot happen with four messages; kept for safety */
-    }
-    vcu_frame_t *f = &v->tx[v->tx_len];
     f->id = phsb_msgs[idx].id;
     f->dlc = phsb_msgs[idx].dlc;
     for (uint32_t i = 0u; i < 8u; i++) {
@@ -177,7 +194,6 @@ static void tx_push(vcu_t *v, uint32_t idx, const uint8_t buf[8])
         vcu_e2e_seal(f->id, f->data, f->dlc, v->tx_counter[idx]);
         v->tx_counter[idx] = (uint8_t)((v->tx_counter[idx] + 1u) & 0x0Fu);
     }
-    v->tx_len++;
 }
 
 static uint16_t sat_u16_u32(uint32_t x)
@@ -196,7 +212,7 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
         .clutch_req = out->clutch_closed,
     };
     phsb_vcu_ptcmd_pack(buf, &pt);
-    tx_push(v, PHSB_MSG_VCU_PTCMD, buf);
+    tx_put(v, &v->tx[TX_SLOT_PTCMD], PHSB_MSG_VCU_PTCMD, buf);
     const phsb_vcu_auxcmd_t aux = {
         .brk_fric_req_daNm = out->brk_fric_daNm,
         .eng_spd_req_rpm = out->eng_spd_req_rpm,
@@ -205,7 +221,8 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
         .series_sub = out->series_sub,
     };
     phsb_vcu_auxcmd_pack(buf, &aux);
-    tx_push(v, PHSB_MSG_VCU_AUXCMD, buf);
+    tx_put(v, &v->tx[TX_SLOT_AUXCMD], PHSB_MSG_VCU_AUXCMD, buf);
+    v->tx_len = (uint8_t)(TX_SLOT_AUXCMD + 1u);
     if ((v->time_ms % PHSB_VCU_STATUS_CYCLE_MS) == 0u) {
         const phsb_vcu_status_t st = {
             .soc_used_c01pct = out->soc_used_c01pct,
@@ -213,7 +230,7 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
             .td_Nm = vcu_sat_i16(out->td_dNm / 10),
         };
         phsb_vcu_status_pack(buf, &st);
-        tx_push(v, PHSB_MSG_VCU_STATUS, buf);
+        tx_put(v, &v->tx[TX_SLOT_STATUS], PHSB_MSG_VCU_STATUS, buf);
         uint32_t hits = 0u;
         for (uint32_t i = 0u; i < VCU_SAFETY_RULES; i++) {
             hits += v->safety.hits[i] & 0xFFFFu; /* modulo 2^16 below: no overflow */
@@ -226,7 +243,8 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
             .safety_clamps = (uint16_t)(hits & 0xFFFFu),
         };
         phsb_vcu_diag_pack(buf, &dg);
-        tx_push(v, PHSB_MSG_VCU_DIAG, buf);
+        tx_put(v, &v->tx[TX_SLOT_DIAG], PHSB_MSG_VCU_DIAG, buf);
+        v->tx_len = (uint8_t)(TX_SLOT_DIAG + 1u);
     }
 }
 
@@ -251,9 +269,8 @@ int32_t vcu_task_10ms(vcu_t *v)
     in.valid = rx_valid_mask(v);
     vcu_outputs_t out;
     (void)vcu_step(v, &in, &out); /* cannot fail: arguments checked above */
-    v->tx_len = 0u;
     v->tx_next = 0u;
-    tx_build(v, &out);
+    tx_build(v, &out); /* sets tx_len */
     v->time_ms += VCU_STEP_MS;
     return VCU_OK;
 }

@@ -82,8 +82,9 @@ static inline int32_t vcu_trq_from_power_dNm(int32_t pwr_W, int32_t spd_rpm)
 }
 
 /* A 1-D lookup table: x breakpoints strictly increasing; clamped at both ends. A
- * table with no points reads 0; breakpoints that are not increasing read the lower
- * point's value rather than dividing by zero or reading past the end. */
+ * table with no points reads 0. The scan stops at the first breakpoint at or above x,
+ * so the pair it interpolates between always brackets x (x0 < x <= x1, also when the
+ * breakpoints are not increasing): nothing divides by zero or reads past the end. */
 typedef struct {
     const int16_t *x;
     const int16_t *y;
@@ -110,10 +111,9 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
     const int32_t y0 = t->y[i - 1u];
     const int32_t dx = (int32_t)t->x[i] - x0;
     const int32_t dy = (int32_t)t->y[i] - y0;
-    if (dx <= 0) {
-        return y0;
-    }
-    /* 0 < x - x0 <= dx < 2^16 and |dy| < 2^16: the quotient is within [y0, y1]. */
+    /* x > x0: the first test for i = 1, the scan's for i > 1; x <= x[i] where the scan
+     * stopped, x < x[last] when it ran to the end. So 0 < x - x0 <= dx < 2^16 and
+     * |dy| < 2^16: the quotient is within [y0, y1]. */
     return y0 + (int32_t)(((int64_t)dy * ((int64_t)x - x0)) / dx);
 }
 
