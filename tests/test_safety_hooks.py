@@ -134,3 +134,92 @@ def test_a_trimmed_command_is_held_to_the_margin_of_what_it_still_moves():
     assert o.tm_trq_dNm == 0, "regeneration goes first"
     assert p_tm + p_isg >= -(chg + tol), f"{p_tm + p_isg:.2f} kW into a battery taking {chg} kW"
     assert o.isg_trq_dNm < 0 and o.eng_trq_dNm <= -o.isg_trq_dNm, "the APU still charges, balanced"
+
+
+def hook_step(state, proposal: dict, **inputs: int) -> RawOutputs:
+    """Both hooks for one step; healthy inputs at 1000 rpm, accelerator released, ideal
+    actuators at rest, unless given."""
+    fields = dict(valid=SRC_ALL, acc_pedal_pml=0, brk_pedal_pml=0, tm_spd_rpm=1000, eng_spd_rpm=0,
+                  tm_trq_mot_max_dNm=20000, tm_trq_gen_max_dNm=20000, isg_trq_mot_max_dNm=6000,
+                  isg_trq_gen_max_dNm=6000, p_dis_max_hW=3000, p_chg_max_hW=3000)
+    fields.update(inputs)
+    i = RawInputs(**fields)
+    LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(C.c_uint32(0)))
+    o = RawOutputs(**proposal)
+    LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
+    return o
+
+
+def fresh_state():
+    state = C.create_string_buffer(LIB.vcu_sizeof_safety())
+    LIB.vcu_safety_init(state)
+    return state
+
+
+OMEGA_1000 = 1000 * math.pi / 30  # rad/s at 1000 rpm
+
+
+def test_r7_trims_a_drive_motor_drawing_beyond_the_discharge_limit():
+    """R7: the BMS allows 10 kW, 3 kW of it for the auxiliary load: 7 kW for the machines.
+    150 Nm at 1000 rpm draws 17.5 kW (at 90 %). The drive motor goes first, down to the
+    largest torque drawing at most 7 kW: 0.9 x 7000 W / omega."""
+    o = hook_step(fresh_state(), {"tm_trq_dNm": 1500}, p_dis_max_hW=100)
+    assert o.tm_trq_dNm == math.floor(0.9 * 7000 / OMEGA_1000 * 10)
+    assert elec_kw(o.tm_trq_dNm, 1000) <= 7.0
+    assert o.fault_flags & Fault.SAFETY_CLAMP
+
+
+def test_r7_cuts_a_motoring_isg_beyond_the_discharge_limit():
+    """R7 with the drive motor idle: the ISG cranking the engine at 1000 rpm with 50 Nm
+    draws 5.8 kW against 2 kW allowed (5 kW less the auxiliary load; the margin is 0.5 kW
+    + 3 %): the ISG is cut, and the engine it balances gives nothing."""
+    o = hook_step(fresh_state(), {"isg_trq_dNm": 500, "eng_on": 1, "eng_spd_req_rpm": 1000}, p_dis_max_hW=50)
+    assert o.isg_trq_dNm == 0 and o.eng_trq_dNm == 0 and o.tm_trq_dNm == 0
+    assert o.fault_flags & Fault.SAFETY_CLAMP
+
+
+def test_r7_takes_the_drive_motor_to_zero_before_it_cuts_the_isg():
+    """R7, drive motor first: with the ISG alone (11.6 kW) over the 7 kW allowed the
+    motor's share is gone (0), and then the ISG is cut too. With the ISG within the
+    limit (5.8 kW) the motor keeps the rest: 0.9 x (7000 - 5817) W / omega."""
+    o = hook_step(fresh_state(), {"tm_trq_dNm": 1500, "isg_trq_dNm": 1000, "eng_on": 1, "eng_spd_req_rpm": 1000},
+                  p_dis_max_hW=100)
+    assert o.tm_trq_dNm == 0 and o.isg_trq_dNm == 0
+    o = hook_step(fresh_state(), {"tm_trq_dNm": 1500, "isg_trq_dNm": 500, "eng_on": 1, "eng_spd_req_rpm": 1000},
+                  p_dis_max_hW=100)
+    p_isg_W = round(elec_kw(500, 1000) * 1000)
+    assert o.isg_trq_dNm == 500
+    assert abs(o.tm_trq_dNm - 0.9 * (7000 - p_isg_W) / OMEGA_1000 * 10) < 1.0
+    assert elec_kw(o.tm_trq_dNm, 1000) + elec_kw(o.isg_trq_dNm, 1000) <= 7.0 + 0.5
+
+
+def test_r7_limits_an_apu_charging_beyond_the_charge_limit_with_the_motor_idle():
+    """R7, charge side, no regeneration to take first: the APU at 2000 rpm with the ISG
+    absorbing 100 Nm charges 18.8 kW into a battery taking 5 kW (+ 3 kW that the
+    auxiliary load uses). The ISG is held to 8 kW of charge, 8000 W / 0.9 / omega, and
+    the engine gives way to balance it."""
+    o = hook_step(fresh_state(), {"isg_trq_dNm": -1000, "eng_trq_dNm": 1000, "eng_on": 1, "eng_spd_req_rpm": 2000},
+                  eng_spd_rpm=2000, p_chg_max_hW=50)
+    want = 8000 / 0.9 / (2 * OMEGA_1000) * 10
+    assert o.tm_trq_dNm == 0
+    assert abs(-o.isg_trq_dNm - want) < 1.0
+    assert o.eng_trq_dNm == -o.isg_trq_dNm, "the engine gives no more than the ISG absorbs"
+
+
+def test_r8_takes_the_rate_excess_from_motor_engine_then_isg_with_the_clutch_closed():
+    """R8: torque towards the wheels (motor + engine + ISG when clutched) rises at most
+    150 Nm per step from the last step's. 250 Nm proposed from rest is cut to exactly
+    150: the drive motor first, then the engine, then the ISG. The next step may rise
+    by another 150 Nm, so the same proposal passes."""
+    clutched = {"clutch_closed": 1, "eng_on": 1}
+    state = fresh_state()
+    o = hook_step(state, {**clutched, "tm_trq_dNm": 500, "eng_trq_dNm": 1000, "isg_trq_dNm": 1000},
+                  tm_spd_rpm=1500, eng_spd_rpm=1500)
+    assert o.clutch_closed
+    assert (o.tm_trq_dNm, o.eng_trq_dNm, o.isg_trq_dNm) == (0, 500, 1000)
+    o = hook_step(fresh_state(), {**clutched, "eng_trq_dNm": 200, "isg_trq_dNm": 2000},
+                  tm_spd_rpm=1500, eng_spd_rpm=1500)
+    assert (o.tm_trq_dNm, o.eng_trq_dNm, o.isg_trq_dNm) == (0, 0, 1500)
+    o = hook_step(state, {**clutched, "tm_trq_dNm": 500, "eng_trq_dNm": 1000, "isg_trq_dNm": 1000},
+                  tm_spd_rpm=1500, eng_spd_rpm=1500, tm_trq_act_dNm=0, eng_trq_act_dNm=500, isg_trq_act_dNm=1000)
+    assert (o.tm_trq_dNm, o.eng_trq_dNm, o.isg_trq_dNm) == (500, 1000, 1000)
