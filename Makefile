@@ -53,13 +53,13 @@ lint: setup ## ruff on Python; clang-format, cppcheck and MISRA C:2012 (cppcheck
 	$(VENV)/bin/ruff check pyhil tests firmware/tools
 	clang-format --dry-run --Werror $(C_SOURCES)
 	cppcheck --quiet --error-exitcode=1 --std=c99 --enable=warning,style,performance,portability \
-	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port
+	  --inline-suppr --suppress=missingIncludeSystem -I $(CORE) -I $(CORE)/gen $(CORE) firmware/vcu_c/port firmware/vcu_c/test
 	$(PY) firmware/tools/misra.py
 
 COVERAGE_MIN ?= 95
-COVERAGE_BRANCH_MIN ?= 85
+COVERAGE_BRANCH_MIN ?= 95
 
-coverage: build ## pytest against a gcov-instrumented libvcu.so; gate: 95 % of core lines, 85 % of branches
+coverage: build ## pytest against a gcov-instrumented libvcu.so; gate: 95 % of core lines and of branches
 	@cmake -S firmware -B $(BUILD)/coverage -DVCU_COVERAGE=ON -DCMAKE_BUILD_TYPE=Debug \
 	  -DPython3_EXECUTABLE=$(abspath $(PY)) >/dev/null
 	@cmake --build $(BUILD)/coverage -j2 --target vcu >/dev/null
