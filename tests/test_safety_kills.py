@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+from pyhil.binding import SAFETY_RULES, SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
 
 LIB = load_library()
 LIB.vcu_sizeof_safety.restype = C.c_uint32
@@ -19,6 +19,8 @@ LIB.vcu_safety_init.argtypes = [C.c_void_p]
 LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
 LIB.vcu_safety_rx.restype = C.c_uint16
 LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+LIB.vcu_test_safety_hits.argtypes = [C.c_void_p, C.POINTER(C.c_uint32), C.c_uint32]
+LIB.vcu_test_safety_hits.restype = C.c_uint32
 CAL = Vcu.default_calib(LIB)
 ETA = CAL.eta_elec_pct / 100
 AUX_W = CAL.aux_pwr_hW * 100
@@ -53,6 +55,11 @@ class Layer:
         o = RawOutputs(**prop)
         LIB.vcu_safety_tx(self.state, C.byref(CAL), C.byref(self.inp), C.byref(o))
         return o
+
+    def hits(self) -> dict[str, int]:
+        buf = (C.c_uint32 * len(SAFETY_RULES))()
+        n = LIB.vcu_test_safety_hits(self.state, buf, len(SAFETY_RULES))
+        return {SAFETY_RULES[i]: int(buf[i]) for i in range(n)}
 
     def step(self, inp: dict, prop: dict) -> RawOutputs:
         self.rx(**inp)
@@ -472,3 +479,178 @@ def test_engine_torque_within_its_full_load_curve_at_the_speed_it_turns():
     s.rx(tm_spd_rpm=shaft, eng_spd_rpm=1800)
     o = s.tx(**clutched_cmd, eng_trq_dNm=9000)
     assert o.clutch_closed == 1 and o.eng_trq_dNm == 6684
+
+
+# Each rule's hit counter counts the steps in which that rule changed a command, and
+# only that rule's.
+
+RULE_CASES = {
+    "driver": ({"valid": SRC_ALL & ~Src.TM_LIM}, {"tm_trq_dNm": 500}),
+    "brake_priority": ({"brk_pedal_pml": 300}, {"tm_trq_dNm": 500, "brk_fric_daNm": 2000}),
+    "direction": ({"tm_spd_rpm": -200}, {"tm_trq_dNm": -500}),
+    "engine_speed": ({"eng_spd_rpm": 0}, {"eng_on": 1, "eng_spd_req_rpm": 1500, "eng_trq_dNm": 500,
+                                          "isg_trq_dNm": -500}),
+    "limits": ({"tm_trq_mot_max_dNm": 400}, {"tm_trq_dNm": 500}),
+    "rate": ({}, {"tm_trq_dNm": CAL.drive_rate_max_dNm_per_step + 1}),
+    "battery": ({"p_dis_max_hW": 40, "tm_spd_rpm": 2000}, {"tm_trq_dNm": 1000}),
+    "friction": ({"brk_pedal_pml": 300}, {}),
+}
+
+
+@pytest.mark.parametrize("rule", list(RULE_CASES))
+def test_each_rule_counts_its_own_hits(rule):
+    inp, prop = RULE_CASES[rule]
+    s = released_layer(eng_spd_rpm=1500)
+    s.rx(**dict({"eng_spd_rpm": 1500}, **inp))
+    s.tx(**prop)
+    hits = s.hits()
+    assert hits.pop(rule) == 1, rule
+    assert set(hits.values()) == {0}, hits
+
+
+# Edges of R1, R2, R3 and of the release as the output hook sees it.
+
+
+def test_brake_exactly_at_the_deadband_is_not_pressed():
+    """R1 and R2 act on a brake above pedal_deadband_pml: at it, drive torque stays and
+    the friction brake is left as proposed."""
+    db = CAL.pedal_deadband_pml
+    s = released_layer()
+    s.rx(brk_pedal_pml=db)
+    o = s.tx(tm_trq_dNm=500)
+    assert o.tm_trq_dNm == 500 and o.brk_fric_daNm == 0
+    s.rx(brk_pedal_pml=db + 1)
+    o = s.tx(tm_trq_dNm=500)
+    assert o.tm_trq_dNm == 0 and o.brk_fric_daNm == (db + 1) * CAL.brk_trq_max_Nm // 100 * 533 // 10000
+
+
+def test_friction_is_the_pedal_demand_exactly_and_never_lowered():
+    """R2 at full pedal: 6700 Nm at the shaft is 3571 daNm at the wheels (x 5.33); a
+    strategy asking more friction keeps it; any regeneration lowers it by its share."""
+    s = released_layer()
+    s.rx(brk_pedal_pml=1000)
+    assert s.tx().brk_fric_daNm == 67000 * 533 // 10000 == 3571
+    s.rx(brk_pedal_pml=1000)
+    assert s.tx(brk_fric_daNm=4000).brk_fric_daNm == 4000, "more friction than the pedal asks is kept"
+    # 1 dNm of regeneration counts: pick a demand whose wheel value drops with it
+    brk = next(b for b in range(6, 1000) if (b * CAL.brk_trq_max_Nm // 100 * 533) % 10000 < 533)
+    demand = brk * CAL.brk_trq_max_Nm // 100
+    s.rx(brk_pedal_pml=brk)
+    assert s.tx().brk_fric_daNm == demand * 533 // 10000
+    s.rx(brk_pedal_pml=brk)
+    assert s.tx(tm_trq_dNm=-1).brk_fric_daNm == (demand - 1) * 533 // 10000
+
+
+def test_regeneration_at_exactly_the_minimum_speed_is_refused():
+    """R3: negative motor torque only above regen_spd_min_rpm."""
+    lo = CAL.regen_spd_min_rpm
+    for rpm, kept in ((lo, 0), (lo + 1, -50)):
+        s = released_layer(tm_spd_rpm=rpm)
+        s.rx(tm_spd_rpm=rpm)
+        assert s.tx(tm_trq_dNm=-50).tm_trq_dNm == kept, rpm
+
+
+def test_a_strategy_safe_stop_needs_a_release_afterwards():
+    """The strategy's own SAFE_STOP (e.g. no SoC yet) latches the release wait too."""
+    s = released_layer()
+    s.rx(acc_pedal_pml=300)
+    assert s.tx(tm_trq_dNm=800, fault_flags=int(Fault.SAFE_STOP)).tm_trq_dNm == 0
+    s.rx(acc_pedal_pml=300)
+    o = s.tx(tm_trq_dNm=800)
+    assert o.tm_trq_dNm == 0 and o.fault_flags & Fault.DRIVER_RELEASE, "pressed throughout: still waiting"
+    s.rx(acc_pedal_pml=0)
+    s.tx()
+    s.rx(acc_pedal_pml=300)
+    assert s.tx(tm_trq_dNm=800).tm_trq_dNm == 800
+
+
+def test_torque_fault_clears_with_the_accelerator_exactly_at_the_deadband():
+    s = released_layer()
+    for _ in range(CAL.trq_mon_steps):
+        s.rx(tm_trq_act_dNm=3000)
+        s.tx()
+    assert s.tx().fault_flags & Fault.TORQUE_MON
+    for _ in range(CAL.trq_mon_steps):
+        s.rx(acc_pedal_pml=CAL.pedal_deadband_pml)
+        o = s.tx()
+    assert o.fault_flags & Fault.TORQUE_MON == 0
+
+
+def test_engine_speed_check_goes_on_after_255_steps_clutched():
+    """The steps-closed count saturates: it does not wrap to 0 and pause the check."""
+    shaft, d = 1500, CAL.eng_spd_plaus_rpm + 1
+    s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+    cmd = {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": shaft}
+    for _ in range(250):
+        s.step({"tm_spd_rpm": shaft, "eng_spd_rpm": shaft}, cmd)
+    flags = []
+    for _ in range(20):
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft + d)
+        flags.append(bool(s.tx(**cmd).fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE))
+    assert flags.index(True) == CAL.eng_spd_plaus_steps - 1
+
+
+def test_clutched_fuel_at_exactly_the_engine_minimum_speed():
+    lo = CAL.eng_spd_min_rpm
+    s = released_layer(tm_spd_rpm=lo, eng_spd_rpm=lo)
+    s.rx(tm_spd_rpm=lo, eng_spd_rpm=lo)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=lo, eng_trq_dNm=600)
+    assert o.clutch_closed == 1 and o.eng_trq_dNm == 600
+
+
+def test_drive_rate_from_rest_with_the_clutch_open_is_exact():
+    s = released_layer()
+    s.rx()
+    s.tx()
+    s.rx()
+    assert s.tx(tm_trq_dNm=3000).tm_trq_dNm == CAL.drive_rate_max_dNm_per_step
+
+
+# R7 corners: what counts, and nothing changes inside the margin.
+
+
+def test_bms_limits_lost_stops_a_cranking_isg():
+    """No BMS_Limits: no discharge allowance, so the ISG may not draw 5.8 kW to crank."""
+    s = released_layer()
+    s.rx(valid=SRC_ALL & ~Src.BMS_LIM)
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=500)
+    assert o.isg_trq_dNm == 0
+
+
+def test_a_clutched_isg_draws_at_the_shaft_speed():
+    """Clutch closed: the ISG's power is taken at the shaft's speed, whatever speed
+    the engine was asked for."""
+    shaft = 1500
+    s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft, p_dis_max_hW=100)
+    s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft, p_dis_max_hW=100)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=0, isg_trq_dNm=1000)
+    assert elec_w(1000, shaft) > 10000 - AUX_W + TOL_W + 0.03 * elec_w(1000, shaft), "the case is over the limit"
+    assert o.isg_trq_dNm == 0
+
+
+def test_inside_the_charge_margin_nothing_is_trimmed():
+    """Both machines generating, the total between the charge allowance and the
+    allowance plus the margin: no torque changes."""
+    tm_rpm, isg_rpm = 2000, 2000
+    p_tm, p_isg = elec_w(-1000, tm_rpm), elec_w(-500, isg_rpm)  # about -18.8 and -9.4 kW
+    total = -(p_tm + p_isg)
+    chg_hW = math.ceil((total - 0.5 * (TOL_W + 0.03 * total) - AUX_W) / 100)  # halfway into the margin
+    assert chg_hW * 100 + AUX_W < total < chg_hW * 100 + AUX_W + TOL_W + 0.03 * total
+    s = released_layer(tm_spd_rpm=tm_rpm, eng_spd_rpm=isg_rpm, p_chg_max_hW=chg_hW)
+    s.rx(tm_spd_rpm=tm_rpm, eng_spd_rpm=isg_rpm, p_chg_max_hW=chg_hW)
+    o = s.tx(tm_trq_dNm=-1000, eng_on=1, eng_spd_req_rpm=isg_rpm, eng_trq_dNm=500, isg_trq_dNm=-500)
+    assert (o.tm_trq_dNm, o.isg_trq_dNm, o.eng_trq_dNm) == (-1000, -500, 500)
+
+
+def test_a_motoring_drive_motor_is_not_trimmed_for_an_overcharging_apu():
+    """APU charging past the limit while the motor drives: the drive motor's draw only
+    helps; the ISG (and the engine with it) is cut to what the battery and the motor take."""
+    s = released_layer(tm_spd_rpm=1000, eng_spd_rpm=2000, p_chg_max_hW=50)
+    for tm in (1000, 2000):  # ramp the drive within R8
+        s.step({"tm_spd_rpm": 1000, "eng_spd_rpm": 2000, "p_chg_max_hW": 50}, {"tm_trq_dNm": tm})
+    s.rx(tm_spd_rpm=1000, eng_spd_rpm=2000, p_chg_max_hW=50)
+    o = s.tx(tm_trq_dNm=2000, eng_on=1, eng_spd_req_rpm=2000, eng_trq_dNm=2000, isg_trq_dNm=-2000)
+    assert o.tm_trq_dNm == 2000
+    room = 5000 + AUX_W + elec_w(2000, 1000)  # W the battery and the motor can take
+    assert -o.isg_trq_dNm == pytest.approx(trq_for_w(room / ETA, 2000), abs=2)
+    assert o.eng_trq_dNm == -o.isg_trq_dNm

@@ -1,6 +1,8 @@
 /* Test-only accessors (vcu_test_api.h): libvcu.so only. */
 #include "vcu_test_api.h"
 
+#include <stddef.h>
+
 #include "vcu_fxp.h"
 #include "vcu_rules.h"
 
@@ -68,4 +70,16 @@ uint32_t vcu_test_sizeof_split_in(void)
 uint32_t vcu_test_sizeof_split_out(void)
 {
     return (uint32_t)sizeof(vcu_split_t);
+}
+
+uint32_t vcu_test_safety_hits(const vcu_safety_t *s, uint32_t *hits, uint32_t n)
+{
+    uint32_t i = 0u;
+    if ((s != NULL) && (hits != NULL)) {
+        while ((i < n) && (i < VCU_SAFETY_RULES)) {
+            hits[i] = s->hits[i];
+            i++;
+        }
+    }
+    return i;
 }

@@ -27,6 +27,10 @@ int32_t vcu_test_fxp_lut(const int16_t *x, const int16_t *y, uint8_t n, int32_t 
  * counters and the safety layer's hits per rule) to value, e.g. UINT32_MAX - 1. */
 void vcu_test_set_counters(vcu_t *v, uint32_t value);
 
+/* The per-rule hit counts of a bare safety layer state (vcu_safety_hits reads those of
+ * a context); returns how many were written (at most n). */
+uint32_t vcu_test_safety_hits(const vcu_safety_t *s, uint32_t *hits, uint32_t n);
+
 /* Sizes of the split's internal structures (vcu_rules.h), for a binding's mirror. */
 uint32_t vcu_test_sizeof_split_in(void);
 uint32_t vcu_test_sizeof_split_out(void);
