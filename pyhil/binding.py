@@ -86,7 +86,7 @@ class Fault(IntEnum):
 
 # Safety rules, in the order of vcu_t.safety.hits (firmware/vcu_c/core/vcu_safety.h).
 SAFETY_RULES = ("brake_priority", "friction", "direction", "engine_speed", "driver", "limits", "battery",
-                "rate")
+                "rate", "fallback")
 
 
 class RawInputs(C.Structure):

@@ -170,12 +170,13 @@ def test_a_frame_without_data_is_dropped_as_a_bad_length():
 
 
 def test_safety_hits_writes_at_most_one_entry_per_rule():
-    """vcu_safety_hits(n > 8) writes the 8 rules' counts and leaves the rest alone."""
+    """vcu_safety_hits(n > 9) writes the 9 counts (R1-R8 and the fallback) and leaves
+    the rest alone."""
     ctx = good_context()
     hits = (C.c_uint32 * 12)(*([0xA5A5A5A5] * 12))
-    assert LIB.vcu_safety_hits(ctx, hits, 12) == len(SAFETY_RULES) == 8
-    assert list(hits[:8]) == [0] * 8
-    assert list(hits[8:]) == [0xA5A5A5A5] * 4
+    assert LIB.vcu_safety_hits(ctx, hits, 12) == len(SAFETY_RULES) == 9
+    assert list(hits[:9]) == [0] * 9
+    assert list(hits[9:]) == [0xA5A5A5A5] * 3
     assert LIB.vcu_safety_hits(ctx, hits, 3) == 3
 
 
@@ -344,8 +345,9 @@ class SafetyState(C.Structure):
         ("acc_fault", C.c_uint8), ("release_wait", C.c_uint8), ("brake_override", C.c_uint8),
         ("clutch_prev", C.c_uint8), ("brk_held_pml", C.c_uint16), ("drive_prev_dNm", C.c_int32),
         ("tm_hist_dNm", C.c_int16 * 3), ("isg_hist_dNm", C.c_int16 * 3), ("eng_hist_dNm", C.c_int16 * 3),
-        ("trq_mon_run", C.c_uint8 * 3), ("trq_fault", C.c_uint8), ("clutch_steps", C.c_uint8),
-        ("eng_spd_run", C.c_uint8), ("eng_spd_fault", C.c_uint8), ("hits", C.c_uint32 * 8),
+        ("trq_mon_run", C.c_uint8 * 3), ("trq_fault", C.c_uint8), ("trq_fault_pressed", C.c_uint8),
+        ("clutch_steps", C.c_uint8), ("eng_spd_run", C.c_uint8), ("eng_spd_fault", C.c_uint8),
+        ("eng_spd_fault_pressed", C.c_uint8), ("hits", C.c_uint32 * 9),
     ]
 
 
@@ -445,7 +447,7 @@ class SplitIn(C.Structure):
         ("soc_c01pct", C.c_uint16), ("td_dNm", C.c_int32), ("shaft_rpm", C.c_int32), ("eng_rpm", C.c_int32),
         ("v_c01kmh", C.c_uint16), ("brk_pml", C.c_uint16), ("tm_mot_max_dNm", C.c_int32),
         ("tm_gen_max_dNm", C.c_int32), ("isg_mot_max_dNm", C.c_int32), ("isg_gen_max_dNm", C.c_int32),
-        ("p_dis_max_W", C.c_int32), ("p_chg_max_W", C.c_int32),
+        ("p_dis_max_W", C.c_int32), ("p_chg_max_W", C.c_int32), ("regen_act_dNm", C.c_int32),
     ]
 
 

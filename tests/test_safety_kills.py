@@ -232,8 +232,8 @@ def test_torque_monitoring_detects_in_exactly_its_steps_and_recovers_as_long(mac
         flags.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
     assert flags.index(True) == n - 1, "detected at the n-th deviating step"
     back = []
-    for _ in range(2 * n):
-        s.rx()
+    for k in range(2 * n):  # the driver presses once, then releases
+        s.rx(acc_pedal_pml=300 if k == 0 else 0)
         back.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
     assert back.index(False) == n - 1, "cleared once the counter is back at 0"
 
@@ -436,7 +436,7 @@ def test_friction_counts_isg_regeneration_through_the_clutch():
     """R2: friction = pedal demand - regeneration at the wheels, the ISG's included."""
     s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
     s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
-    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=300)
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=300, isg_trq_act_dNm=-1000, tm_trq_act_dNm=-3000)
     o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, isg_trq_dNm=-1000, tm_trq_dNm=-3000)
     demand = 300 * CAL.brk_trq_max_Nm // 100
     assert o.brk_fric_daNm == (demand - 4000) * 533 // 10000
@@ -537,7 +537,7 @@ def test_friction_is_the_pedal_demand_exactly_and_never_lowered():
     demand = brk * CAL.brk_trq_max_Nm // 100
     s.rx(brk_pedal_pml=brk)
     assert s.tx().brk_fric_daNm == demand * 533 // 10000
-    s.rx(brk_pedal_pml=brk)
+    s.rx(brk_pedal_pml=brk, tm_trq_act_dNm=-1)
     assert s.tx(tm_trq_dNm=-1).brk_fric_daNm == (demand - 1) * 533 // 10000
 
 
@@ -570,6 +570,8 @@ def test_torque_fault_clears_with_the_accelerator_exactly_at_the_deadband():
         s.rx(tm_trq_act_dNm=3000)
         s.tx()
     assert s.tx().fault_flags & Fault.TORQUE_MON
+    s.rx(acc_pedal_pml=300)  # the driver's press after the fault
+    s.tx()
     for _ in range(CAL.trq_mon_steps):
         s.rx(acc_pedal_pml=CAL.pedal_deadband_pml)
         o = s.tx()

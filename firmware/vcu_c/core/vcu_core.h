@@ -125,7 +125,7 @@ typedef struct {
 #define VCU_TX_QUEUE_LEN 4u
 
 /* The safety layer's state (vcu_safety.c). */
-#define VCU_SAFETY_RULES 8u
+#define VCU_SAFETY_RULES 9u
 
 typedef struct {
     uint8_t acc_fault;    /* accelerator seen out of range, not yet back and released */
@@ -137,11 +137,13 @@ typedef struct {
     int16_t tm_hist_dNm[3]; /* commands let through, newest first (torque monitoring) */
     int16_t isg_hist_dNm[3];
     int16_t eng_hist_dNm[3];
-    uint8_t trq_mon_run[3]; /* up/down counters: drive motor, ISG, engine */
-    uint8_t trq_fault;      /* torque monitoring fault latched */
-    uint8_t clutch_steps;   /* steps the clutch has been closed (speed cross-check) */
+    uint8_t trq_mon_run[3];    /* up/down counters: drive motor, ISG, engine */
+    uint8_t trq_fault;         /* torque monitoring fault latched */
+    uint8_t trq_fault_pressed; /* accelerator pressed since the fault: its release clears */
+    uint8_t clutch_steps;      /* steps the clutch has been closed (speed cross-check) */
     uint8_t eng_spd_run;
     uint8_t eng_spd_fault;
+    uint8_t eng_spd_fault_pressed;   /* as trq_fault_pressed, for the speed cross-check */
     uint32_t hits[VCU_SAFETY_RULES]; /* how often each rule changed a command */
 } vcu_safety_t;
 

@@ -35,6 +35,7 @@ typedef struct {
     int32_t isg_gen_max_dNm;
     int32_t p_dis_max_W; /* battery power available to the machines */
     int32_t p_chg_max_W;
+    int32_t regen_act_dNm; /* regenerative torque the machines report delivering, at the shaft (>= 0) */
 } vcu_split_in_t;
 
 typedef struct {

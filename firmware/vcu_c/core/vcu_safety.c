@@ -131,6 +131,20 @@ static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t a
     return (uint8_t)(*run >= cal->trq_mon_steps);
 }
 
+/* A latched fault clears only on a release of the accelerator that follows a press seen
+ * while the fault was latched: a driver action after the fault, not the level of a pedal
+ * that happens to be up (while braking it is up anyway). */
+static void note_press(uint8_t fault, uint8_t *pressed, uint8_t pedal_ok, uint8_t released)
+{
+    if (fault == 0u) {
+        *pressed = 0u;
+    } else if ((pedal_ok != 0u) && (released == 0u)) {
+        *pressed = 1u;
+    } else {
+        /* waiting for the press */
+    }
+}
+
 static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in, uint8_t released)
 {
     const uint8_t tm =
@@ -143,7 +157,7 @@ static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_i
         (uint8_t)((s->trq_mon_run[0] == 0u) && (s->trq_mon_run[1] == 0u) && (s->trq_mon_run[2] == 0u));
     if ((tm | isg | eng) != 0u) {
         s->trq_fault = 1u;
-    } else if ((quiet != 0u) && (released != 0u)) {
+    } else if ((quiet != 0u) && (released != 0u) && (s->trq_fault_pressed != 0u)) {
         s->trq_fault = 0u; /* cleared only once the actuals agree and the driver released */
     } else {
         /* latched */
@@ -169,9 +183,9 @@ static void monitor_engine_speed(vcu_safety_t *s, const vcu_calib_t *cal, const 
         if (s->eng_spd_run >= cal->eng_spd_plaus_steps) {
             s->eng_spd_fault = 1u;
         }
-    } else if ((s->eng_spd_fault != 0u) && (released != 0u)) {
-        /* Clutch open, so nothing to compare: the driver's release re-arms it; a
-         * persisting fault is found again once the clutch has closed. */
+    } else if ((s->eng_spd_fault != 0u) && (released != 0u) && (s->eng_spd_fault_pressed != 0u)) {
+        /* Clutch open, so nothing to compare: the driver's release after a press re-arms
+         * it; a persisting fault is found again once the clutch has closed. */
         s->eng_spd_fault = 0u;
         s->eng_spd_run = 0u;
     } else {
@@ -214,11 +228,11 @@ static int32_t wheel_drive_dNm(const vcu_outputs_t *cmd)
 static void apu_balance(vcu_outputs_t *cmd)
 {
     if (cmd->clutch_closed == 0u) {
-        const int32_t absorbed = vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0);
-        const int32_t eng = vcu_min_i32(cmd->eng_trq_dNm, absorbed);
-        cmd->eng_trq_dNm = (int16_t)eng;
+        const int32_t absorbed_dNm = vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0);
+        const int32_t eng_dNm = vcu_clamp_i32(cmd->eng_trq_dNm, 0, absorbed_dNm);
+        cmd->eng_trq_dNm = vcu_sat_i16(eng_dNm);
         if (cmd->isg_trq_dNm < 0) {
-            cmd->isg_trq_dNm = (int16_t)(-eng);
+            cmd->isg_trq_dNm = vcu_sat_i16(-eng_dNm);
         }
     }
 }
@@ -300,6 +314,31 @@ static uint8_t over_charge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg
     return (uint8_t)(vcu_add_sat(p_tm_W, p_isg_W) < -vcu_add_sat(chg_W, battery_tol_W(cal, p_tm_W, p_isg_W)));
 }
 
+/* The speed the ISG turns at, as R7 must assume it: the shaft's with the clutch closed;
+ * with it open the APU shaft's, measured by the ECU, but while that and the strategy's
+ * set-point disagree (spin-up, a wrong set-point) whichever is worse for the check:
+ * a motoring ISG draws most at the higher speed and a generating one charges most at
+ * it, and each offsets the other side least at the lower. */
+static int32_t isg_spd_rpm(const vcu_inputs_t *in, const vcu_outputs_t *cmd, uint8_t high)
+{
+    if (cmd->clutch_closed != 0u) {
+        return in->tm_spd_rpm;
+    }
+    const int32_t measured_rpm = in->eng_spd_rpm;
+    const int32_t setpoint_rpm = cmd->eng_spd_req_rpm;
+    return (high != 0u) ? vcu_max_i32(measured_rpm, setpoint_rpm) : vcu_min_i32(measured_rpm, setpoint_rpm);
+}
+
+/* The ISG's electric power at its worst-case speed for a discharge (for_charge 0) or a
+ * charge check (1). */
+static int32_t isg_elec_W(const vcu_calib_t *cal, const vcu_inputs_t *in, const vcu_outputs_t *cmd,
+                          uint8_t for_charge)
+{
+    const uint8_t motoring = (uint8_t)(cmd->isg_trq_dNm > 0);
+    const uint8_t high = (for_charge != 0u) ? (uint8_t)(motoring == 0u) : motoring;
+    return elec_W(cmd->isg_trq_dNm, isg_spd_rpm(in, cmd, high), cal);
+}
+
 /* R7: the machines' electric power within the BMS limits (both 0 when the limits
  * frame is lost); drive motor first, then the ISG with the engine it balances. */
 static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd)
@@ -309,36 +348,38 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
     const int32_t dis_W = (lim_ok != 0u) ? vcu_max_i32((int32_t)in->p_dis_max_hW * 100 - aux_W, 0) : 0;
     const int32_t chg_W = (lim_ok != 0u) ? ((int32_t)in->p_chg_max_hW * 100 + aux_W) : 0;
     const int32_t n_tm = in->tm_spd_rpm;
-    /* The ISG turns with the shaft when clutched, else at the APU set-point. */
-    const int32_t n_isg = (cmd->clutch_closed != 0u) ? n_tm : (int32_t)cmd->eng_spd_req_rpm;
-    const int32_t p_isg = elec_W(cmd->isg_trq_dNm, n_isg, cal);
+    const int32_t p_isg_dis = isg_elec_W(cal, in, cmd, 0u);
     const int32_t p_tm = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-    if (over_discharge(cal, p_tm, p_isg, dis_W) != 0u) {
+    if (over_discharge(cal, p_tm, p_isg_dis, dis_W) != 0u) {
         if (p_tm > 0) {
-            const int32_t room = vcu_sub_sat(dis_W, p_isg);
-            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 0u, cal));
+            const int32_t room_W = vcu_sub_sat(dis_W, p_isg_dis);
+            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room_W, n_tm, 0u, cal));
         }
-        if ((over_discharge(cal, elec_W(cmd->tm_trq_dNm, n_tm, cal), p_isg, dis_W) != 0u) &&
+        if ((over_discharge(cal, elec_W(cmd->tm_trq_dNm, n_tm, cal), p_isg_dis, dis_W) != 0u) &&
             (cmd->isg_trq_dNm > 0)) {
             cmd->isg_trq_dNm = 0;
         }
     }
+    /* The charge side judges what the discharge side left (a motoring ISG just cut
+     * offsets no regeneration any more). */
+    const int32_t p_isg_chg = isg_elec_W(cal, in, cmd, 1u);
     const int32_t p_tm2 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-    if (over_charge(cal, p_tm2, p_isg, chg_W) != 0u) {
+    if (over_charge(cal, p_tm2, p_isg_chg, chg_W) != 0u) {
         if (p_tm2 < 0) {
             /* Less regeneration (also a motor pushing forward while the bus rolls back:
              * that generates too); rule R2 hands lost braking to the friction brake. */
-            const int32_t room = vcu_add_sat(chg_W, p_isg); /* p_isg < 0 when generating */
-            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room, n_tm, 1u, cal));
+            const int32_t room_W = vcu_add_sat(chg_W, p_isg_chg); /* p_isg < 0 when generating */
+            cmd->tm_trq_dNm = trim_dNm(cmd->tm_trq_dNm, trq_for_elec_dNm(room_W, n_tm, 1u, cal));
         }
         const int32_t p_tm3 = elec_W(cmd->tm_trq_dNm, n_tm, cal);
-        if ((over_charge(cal, p_tm3, p_isg, chg_W) != 0u) && (cmd->isg_trq_dNm < 0)) {
-            const int32_t room = vcu_add_sat(chg_W, p_tm3);
-            const int32_t isg_gen = trq_for_elec_dNm(room, n_isg, 1u, cal);
-            const int32_t cut = -(int32_t)cmd->isg_trq_dNm - vcu_min_i32(isg_gen, -(int32_t)cmd->isg_trq_dNm);
-            cmd->isg_trq_dNm = (int16_t)(cmd->isg_trq_dNm + cut);
-            cmd->eng_trq_dNm =
-                (int16_t)vcu_max_i32((int32_t)cmd->eng_trq_dNm - cut, 0); /* the engine gives way too */
+        if ((over_charge(cal, p_tm3, p_isg_chg, chg_W) != 0u) && (cmd->isg_trq_dNm < 0)) {
+            const int32_t room_W = vcu_add_sat(chg_W, p_tm3);
+            const int32_t gen_dNm = trq_for_elec_dNm(room_W, isg_spd_rpm(in, cmd, 1u), 1u, cal);
+            const int32_t cut_dNm =
+                -(int32_t)cmd->isg_trq_dNm - vcu_min_i32(gen_dNm, -(int32_t)cmd->isg_trq_dNm);
+            cmd->isg_trq_dNm = vcu_sat_i16((int32_t)cmd->isg_trq_dNm + cut_dNm);
+            /* the engine gives way too */
+            cmd->eng_trq_dNm = vcu_sat_i16(vcu_max_i32((int32_t)cmd->eng_trq_dNm - cut_dNm, 0));
         }
     }
 }
@@ -363,15 +404,117 @@ static void rule_rate(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_outputs
     }
 }
 
+/* After R7: the excess over R8's step comes off the engine (clutched), never off the
+ * drive motor, whose torque R7 has just set against the battery. */
+static void rule_rate_engine(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_outputs_t *cmd)
+{
+    const int32_t excess_dNm = wheel_drive_dNm(cmd) - (s->drive_prev_dNm + cal->drive_rate_max_dNm_per_step);
+    if ((excess_dNm > 0) && (cmd->clutch_closed != 0u)) {
+        cmd->eng_trq_dNm = vcu_sat_i16(vcu_max_i32((int32_t)cmd->eng_trq_dNm - excess_dNm, 0));
+    }
+}
+
+/* No torque towards the wheels (R1, R5) as a predicate. */
+static uint8_t drives(const vcu_outputs_t *cmd)
+{
+    return (uint8_t)((cmd->tm_trq_dNm > 0) ||
+                     ((cmd->clutch_closed != 0u) && ((cmd->eng_trq_dNm != 0) || (cmd->isg_trq_dNm > 0))));
+}
+
+static uint8_t within(int32_t x, int32_t lo, int32_t hi)
+{
+    return (uint8_t)((x >= lo) && (x <= hi));
+}
+
+/* R4 and R6 on the final command. */
+static uint8_t engine_side_holds(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
+                                 const vcu_outputs_t *cmd)
+{
+    const int32_t shaft_rpm = in->tm_spd_rpm;
+    const uint8_t side_ok =
+        (uint8_t)((has(in, VCU_SRC_ENG) != 0u) && (has(in, VCU_SRC_ISG) != 0u) && (s->eng_spd_fault == 0u));
+    if (side_ok == 0u) {
+        return (uint8_t)((cmd->eng_trq_dNm == 0) && (cmd->isg_trq_dNm == 0) && (cmd->clutch_closed == 0u));
+    }
+    uint8_t ok = 1u;
+    if (cmd->clutch_closed != 0u) {
+        const int32_t need_rpm = (s->clutch_prev != 0u) ? cal->clutch_hold_min_rpm : cal->eng_spd_min_rpm;
+        ok = (uint8_t)(ok & (uint8_t)(shaft_rpm >= need_rpm));
+    } else {
+        ok = (uint8_t)(ok & within(cmd->eng_trq_dNm, 0, vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0)));
+    }
+    if (cmd->eng_trq_dNm > 0) {
+        ok = (uint8_t)(ok & (uint8_t)((cmd->eng_on != 0u) && (in->eng_spd_rpm >= cal->eng_spd_min_rpm) &&
+                                      ((cmd->clutch_closed == 0u) || (shaft_rpm >= cal->eng_spd_min_rpm))));
+    }
+    return ok;
+}
+
+static uint8_t limits_hold(const vcu_inputs_t *in, const vcu_outputs_t *cmd)
+{
+    const int32_t curve_dNm = vcu_lut(&vcu_map_tm_max, vcu_abs_i32(in->tm_spd_rpm));
+    const uint8_t tl = has(in, VCU_SRC_TM_LIM);
+    const uint8_t il = has(in, VCU_SRC_ISG_LIM);
+    const int32_t tm_mot = (tl != 0u) ? vcu_min_i32(in->tm_trq_mot_max_dNm, curve_dNm) : 0;
+    const int32_t tm_gen = (tl != 0u) ? vcu_min_i32(in->tm_trq_gen_max_dNm, curve_dNm) : 0;
+    const int32_t isg_mot = (il != 0u) ? (int32_t)in->isg_trq_mot_max_dNm : 0;
+    const int32_t isg_gen = (il != 0u) ? (int32_t)in->isg_trq_gen_max_dNm : 0;
+    const int32_t n_eng = (cmd->clutch_closed != 0u) ? (int32_t)in->tm_spd_rpm : (int32_t)in->eng_spd_rpm;
+    return (uint8_t)(within(cmd->tm_trq_dNm, -tm_gen, tm_mot) &&
+                     within(cmd->isg_trq_dNm, -isg_gen, isg_mot) &&
+                     within(cmd->eng_trq_dNm, 0, vcu_lut(&vcu_map_eng_full, n_eng)));
+}
+
+static uint8_t battery_holds(const vcu_calib_t *cal, const vcu_inputs_t *in, const vcu_outputs_t *cmd)
+{
+    const uint8_t lim_ok = has(in, VCU_SRC_BMS_LIM);
+    const int32_t aux_W = (int32_t)cal->aux_pwr_hW * 100;
+    const int32_t dis_W = (lim_ok != 0u) ? vcu_max_i32((int32_t)in->p_dis_max_hW * 100 - aux_W, 0) : 0;
+    const int32_t chg_W = (lim_ok != 0u) ? ((int32_t)in->p_chg_max_hW * 100 + aux_W) : 0;
+    const int32_t p_tm = elec_W(cmd->tm_trq_dNm, in->tm_spd_rpm, cal);
+    return (uint8_t)((over_discharge(cal, p_tm, isg_elec_W(cal, in, cmd, 0u), dis_W) == 0u) &&
+                     (over_charge(cal, p_tm, isg_elec_W(cal, in, cmd, 1u), chg_W) == 0u));
+}
+
+/* Every rule as a predicate on the final command: the repairs above must leave a
+ * command for which this holds; the fuzzers and tests check the same from outside. */
+static uint8_t rules_hold(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
+                          const vcu_outputs_t *cmd)
+{
+    const uint8_t drive_ok =
+        (uint8_t)((has(in, VCU_SRC_PEDAL) != 0u) && (s->release_wait == 0u) && (s->acc_fault == 0u) &&
+                  (s->brake_override == 0u) && (s->brk_held_pml <= cal->pedal_deadband_pml));
+    const uint8_t no_drive_ok = (uint8_t)((drive_ok != 0u) || (drives(cmd) == 0u));
+    const uint8_t direction_ok =
+        (uint8_t)((cmd->tm_trq_dNm >= 0) || (in->tm_spd_rpm > cal->regen_spd_min_rpm));
+    const uint8_t rate_ok =
+        (uint8_t)(wheel_drive_dNm(cmd) <= (s->drive_prev_dNm + cal->drive_rate_max_dNm_per_step));
+    return (uint8_t)(no_drive_ok && direction_ok && engine_side_holds(s, cal, in, cmd) &&
+                     limits_hold(in, cmd) && battery_holds(cal, in, cmd) && rate_ok);
+}
+
+int32_t vcu_regen_delivered_dNm(const vcu_inputs_t *in, uint8_t clutch_closed)
+{
+    int32_t wheel_dNm = has(in, VCU_SRC_TM) ? (int32_t)in->tm_trq_act_dNm : 0;
+    if (clutch_closed != 0u) {
+        wheel_dNm += has(in, VCU_SRC_ISG) ? (int32_t)in->isg_trq_act_dNm : 0;
+        wheel_dNm += has(in, VCU_SRC_ENG) ? (int32_t)in->eng_trq_act_dNm : 0;
+    }
+    return vcu_max_i32(-wheel_dNm, 0);
+}
+
 /* R2: the friction brake gives what the pedal asks minus the regenerative torque that
- * is actually commanded, in the same step. */
-static void rule_friction(const vcu_calib_t *cal, uint16_t brk_pml, vcu_outputs_t *cmd)
+ * is both commanded and delivered, in the same step: a motor that does not follow (or
+ * lags its command) leaves its share to the friction brake at once. */
+static void rule_friction(const vcu_calib_t *cal, const vcu_inputs_t *in, uint16_t brk_pml,
+                          vcu_outputs_t *cmd)
 {
     if (brk_pml <= cal->pedal_deadband_pml) {
         return;
     }
     const int32_t demand_dNm = ((int32_t)brk_pml * cal->brk_trq_max_Nm) / 100;
-    const int32_t regen_dNm = vcu_max_i32(-wheel_drive_dNm(cmd), 0);
+    const int32_t regen_dNm =
+        vcu_min_i32(vcu_max_i32(-wheel_drive_dNm(cmd), 0), vcu_regen_delivered_dNm(in, cmd->clutch_closed));
     const int32_t fric_dNm = vcu_max_i32(demand_dNm - regen_dNm, 0);
     const uint16_t fric_daNm = vcu_sat_u16(vcu_muldiv(fric_dNm, VCU_MAP_FINAL_DRIVE_X100, 10000));
     if (cmd->brk_fric_daNm < fric_daNm) {
@@ -408,6 +551,8 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
     const uint8_t released = (uint8_t)((pedal_ok != 0u) && (in->acc_pedal_pml <= cal->pedal_deadband_pml));
     monitor_torques(s, cal, in, released);
     monitor_engine_speed(s, cal, in, released);
+    note_press(s->trq_fault, &s->trq_fault_pressed, pedal_ok, released);
+    note_press(s->eng_spd_fault, &s->eng_spd_fault_pressed, pedal_ok, released);
     vcu_outputs_t before = *cmd;
 
     /* R5: safe stop (the strategy's, or what the layer sees) and the release latch. */
@@ -458,11 +603,26 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
 
     before = *cmd;
     rule_battery(cal, in, cmd);
+    /* Less regeneration raises the torque at the wheels: with the clutch closed, the
+     * engine gives back what R8 allows no more (this leaves the battery as it is). */
+    rule_rate_engine(s, cal, cmd);
     count_hit(s, VCU_R_BATTERY, &before, cmd);
+
+    /* The rules repair the proposal one after another; the final command is checked
+     * against them all, and if a repair undid another the safe command goes out. */
+    if (rules_hold(s, cal, in, cmd) == 0u) {
+        cmd->tm_trq_dNm = 0;
+        cmd->isg_trq_dNm = 0;
+        cmd->eng_trq_dNm = 0;
+        cmd->clutch_closed = 0u;
+        if (s->hits[VCU_R_FALLBACK] < UINT32_MAX) {
+            s->hits[VCU_R_FALLBACK]++;
+        }
+    }
 
     /* Last: whatever the rules above took from regeneration, friction gives. */
     before = *cmd;
-    rule_friction(cal, brk, cmd);
+    rule_friction(cal, in, brk, cmd);
     count_hit(s, VCU_R_FRICTION, &before, cmd);
 
     if (s->release_wait != 0u) {

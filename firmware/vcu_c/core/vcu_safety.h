@@ -27,7 +27,8 @@ enum {
     VCU_R_DRIVER = 4,         /* R5: accelerator faults, safe stop, recovery by the driver */
     VCU_R_LIMITS = 5,         /* R6: the machines' reported limits */
     VCU_R_BATTERY = 6,        /* R7: the BMS power limits */
-    VCU_R_RATE = 7            /* R8: drive torque rate */
+    VCU_R_RATE = 7,           /* R8: drive torque rate */
+    VCU_R_FALLBACK = 8        /* the final check failed: the safe command went out instead */
 };
 
 void vcu_safety_init(vcu_safety_t *s);
@@ -41,5 +42,11 @@ uint16_t vcu_safety_rx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs
 /* Output hook: enforces the rules on cmd (the strategy's proposal, changed in place)
  * and adds the layer's flags to cmd->fault_flags. */
 void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd);
+
+/* Regenerative torque at the shaft (>= 0) that the machines report delivering in their
+ * last status frames (a lost one delivers nothing): the drive motor's, and with the
+ * clutch closed the ISG's and the engine's. R2 credits no more than this, and the
+ * strategy's brake blending uses the same. */
+int32_t vcu_regen_delivered_dNm(const vcu_inputs_t *in, uint8_t clutch_closed);
 
 #endif /* VCU_SAFETY_H */

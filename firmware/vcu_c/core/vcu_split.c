@@ -184,7 +184,9 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
         regen = vcu_max_i32(regen, 0);
     }
     out->tm_dNm = -regen;
-    out->brk_fric_shaft_dNm = demand - regen;
+    /* Friction covers what regeneration does not deliver yet (the motor lags its
+     * command by a step or two) or at all. */
+    out->brk_fric_shaft_dNm = demand - vcu_min_i32(regen, in->regen_act_dNm);
     if (regen > 0) {
         out->work_mode = (in->clutch_closed != 0u) ? (uint8_t)VCU_WM_REGEN_HIGH : (uint8_t)VCU_WM_REGEN_LOW;
     } else {

@@ -216,6 +216,7 @@ int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
             .isg_gen_max_dNm = limit_or_zero(in->valid, VCU_SRC_ISG_LIM, in->isg_trq_gen_max_dNm),
             .p_dis_max_W = (lim_ok != 0u) ? vcu_max_i32((int32_t)in->p_dis_max_hW * 100 - aux_W, 0) : 0,
             .p_chg_max_W = (lim_ok != 0u) ? ((int32_t)in->p_chg_max_hW * 100 + aux_W) : 0,
+            .regen_act_dNm = vcu_regen_delivered_dNm(in, v->clutch_closed),
         };
         vcu_split(&s, cal, &split);
     }

@@ -1,0 +1,147 @@
+"""The outside review of the safety layer (issue 8; its report's finding numbers in
+each docstring): proposals the current strategy does not make, but a wrong one could,
+each let through by the layer before its fix. Each test failed before the fix."""
+
+from __future__ import annotations
+
+import math
+
+from test_safety_kills import AUX_W, CAL, TOL_W, Layer, elec_w, released_layer
+
+from pyhil.binding import Fault, RawOutputs
+
+
+def battery_w(o: RawOutputs, shaft_rpm: int, apu_rpm: int) -> float:
+    """Electric power of both machines, the ISG at the speed it really turns."""
+    n_isg = shaft_rpm if o.clutch_closed else apu_rpm
+    return elec_w(o.tm_trq_dNm, shaft_rpm) + elec_w(o.isg_trq_dNm, n_isg)
+
+
+def margin_w(p_w: float) -> float:
+    return TOL_W + CAL.bms_pwr_tol_pct / 100 * p_w + 25.0
+
+
+def test_f1_the_charge_check_judges_what_the_discharge_cut_left():
+    """F1: a motoring ISG cut to 0 by the discharge check no longer offsets the drive
+    motor's regeneration on the charge side (was: 28 kW into a battery taking 3 kW)."""
+    inp = dict(tm_spd_rpm=1500, eng_spd_rpm=3000, p_dis_max_hW=0, p_chg_max_hW=0)
+    s = released_layer(**inp)
+    s.rx(**inp)
+    o = s.tx(tm_trq_dNm=-2000, isg_trq_dNm=3000, eng_spd_req_rpm=3000, eng_on=1)
+    p = battery_w(o, 1500, 3000)
+    assert o.isg_trq_dNm == 0
+    assert p >= -(AUX_W + margin_w(abs(p))), f"{p:.0f} W charged, {AUX_W} W allowed"
+
+
+def test_f2_the_isg_is_judged_at_the_speed_the_apu_turns():
+    """F2: an ISG motoring the APU at 2000 rpm draws power even if the strategy's
+    set-point says 0 rpm (was: 140 kW drawn with no discharge allowance)."""
+    inp = dict(tm_spd_rpm=1000, eng_spd_rpm=2000, p_dis_max_hW=0, p_chg_max_hW=0)
+    s = released_layer(**inp)
+    s.rx(**inp)
+    o = s.tx(isg_trq_dNm=6000, eng_on=0, eng_spd_req_rpm=0)
+    assert battery_w(o, 1000, 2000) <= margin_w(0.0) and o.isg_trq_dNm == 0
+
+
+def test_f2_a_set_point_above_the_real_speed_does_not_hide_regeneration():
+    """F2, the other side: a motoring ISG counted at a set-point faster than the APU
+    turns offsets regeneration it does not offset."""
+    inp = dict(tm_spd_rpm=1500, eng_spd_rpm=800, p_chg_max_hW=0)
+    s = released_layer(**inp)
+    s.rx(**inp)
+    o = s.tx(tm_trq_dNm=-3000, isg_trq_dNm=1500, eng_on=1, eng_spd_req_rpm=3000)
+    p = battery_w(o, 1500, 800)
+    assert p >= -(AUX_W + margin_w(abs(p))), f"{p:.0f} W charged at the real APU speed"
+
+
+def test_f3_less_regeneration_does_not_undo_the_rate_limit():
+    """F3: R7 trims a regenerating drive motor towards 0 after R8; with the clutch
+    closed and the engine pushing, the wheels' torque rose by 429 Nm in one step."""
+    inp = dict(tm_spd_rpm=1500, eng_spd_rpm=1500, p_chg_max_hW=0)
+    s = released_layer(**inp)
+    s.rx(**inp)
+    o = s.tx(tm_trq_dNm=-3000, eng_trq_dNm=4500, eng_on=1, eng_spd_req_rpm=1500, clutch_closed=1)
+    wheel = o.tm_trq_dNm + (o.eng_trq_dNm + o.isg_trq_dNm if o.clutch_closed else 0)
+    assert wheel <= CAL.drive_rate_max_dNm_per_step
+    p = battery_w(o, 1500, 1500)
+    assert p >= -(AUX_W + margin_w(abs(p)))
+
+
+def test_f9_a_negative_engine_proposal_never_makes_the_isg_motor():
+    """F9: the APU balance kept a negative engine torque and turned a generating ISG
+    into a motoring one (-10 Nm proposed, +500 Nm out)."""
+    inp = dict(tm_spd_rpm=1000, eng_spd_rpm=1500)
+    s = released_layer(**inp)
+    for eng in (-5000, -32768):
+        s.rx(**inp)
+        o = s.tx(isg_trq_dNm=-100, eng_trq_dNm=eng, eng_on=1, eng_spd_req_rpm=1500)
+        assert o.eng_trq_dNm == 0 and -100 <= o.isg_trq_dNm <= 0, eng
+
+
+def test_f7_engine_speed_fault_does_not_rearm_on_a_pedal_that_is_simply_up():
+    """F7: braking with the clutch held closed and a wrong ECU speed, the fault cleared
+    the step after it opened the clutch, and the clutch re-closed every 130 ms."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    last = RawOutputs()
+    clutch = []
+    for _ in range(60):
+        s.rx(tm_spd_rpm=1500, eng_spd_rpm=700, brk_pedal_pml=200, tm_trq_act_dNm=last.tm_trq_dNm)
+        last = s.tx(clutch_closed=1, tm_trq_dNm=-2000, eng_on=0)
+        clutch.append(last.clutch_closed)
+    first_open = clutch.index(0)
+    assert not any(clutch[first_open:]), "the clutch stays open until a driver action"
+    assert last.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE
+
+
+def test_f8_torque_fault_does_not_rearm_while_braking_and_friction_covers_the_motor():
+    """F8: a drive motor that gives no regeneration while the driver brakes: the fault
+    cleared on the released accelerator and re-tripped every 200 ms, and R2 credited
+    the regeneration commanded but not delivered (friction 10 % short in 60 % of steps)."""
+    s = released_layer()
+    demand = 300 * CAL.brk_trq_max_Nm // 100 * 533 // 10000
+    flags, short = [], 0
+    for _ in range(100):
+        s.rx(brk_pedal_pml=300, tm_trq_act_dNm=0)
+        o = s.tx(tm_trq_dNm=-2000, brk_fric_daNm=0)
+        flags.append(bool(o.fault_flags & Fault.TORQUE_MON))
+        short += o.brk_fric_daNm < demand
+    assert short == 0, f"{short} steps with friction short of the pedal"
+    detected = flags.index(True)
+    assert all(flags[detected:]), "latched until the driver presses and releases"
+
+
+def test_t3_the_drive_motor_stays_under_its_torque_curve():
+    """T3: R6 holds the drive motor to its torque curve when TMC_Limits reports more
+    (2400 rpm -> 514.9 Nm on the curve)."""
+    s = released_layer(tm_spd_rpm=2400, tm_trq_mot_max_dNm=30000)
+    for tm in (1500, 3000, 4500, 6000):  # ramp within R8
+        s.rx(tm_spd_rpm=2400)
+        o = s.tx(tm_trq_dNm=tm)
+    assert o.tm_trq_dNm == 5149
+    s = released_layer(tm_spd_rpm=2400, tm_trq_gen_max_dNm=30000)
+    s.rx(tm_spd_rpm=2400)
+    assert s.tx(tm_trq_dNm=-9000).tm_trq_dNm == -5149
+
+
+def test_the_layer_only_takes_torque_away():
+    """Whatever the proposal, each machine's torque keeps its sign and does not grow."""
+    s = released_layer(eng_spd_rpm=1500)
+    for prop in (dict(isg_trq_dNm=-100, eng_trq_dNm=-5000, eng_on=1, eng_spd_req_rpm=1500),
+                 dict(tm_trq_dNm=-3000, isg_trq_dNm=1500, eng_on=1, eng_spd_req_rpm=3000),
+                 dict(tm_trq_dNm=1000, isg_trq_dNm=-800, eng_trq_dNm=300, eng_on=1, eng_spd_req_rpm=1500)):
+        s.rx(eng_spd_rpm=1500, p_chg_max_hW=0)
+        o = s.tx(**prop)
+        for k in ("tm_trq_dNm", "isg_trq_dNm", "eng_trq_dNm"):
+            p, q = prop.get(k, 0), getattr(o, k)
+            assert abs(q) <= abs(p) and (q == 0 or math.copysign(1, q) == math.copysign(1, p)), (prop, k, q)
+
+
+def test_the_final_check_is_quiet_when_the_repairs_hold():
+    """The fallback (the final check failing) never fires on these proposals: the
+    repairs leave a command within every rule."""
+    s = Layer()
+    s.step({}, {})
+    for tm in (-3000, 1500, 3000):
+        s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, p_chg_max_hW=0, brk_pedal_pml=0)
+        s.tx(tm_trq_dNm=tm, eng_trq_dNm=4500, eng_on=1, eng_spd_req_rpm=1500, clutch_closed=1)
+    assert s.hits()["fallback"] == 0
