@@ -145,3 +145,23 @@ def test_the_final_check_is_quiet_when_the_repairs_hold():
         s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, p_chg_max_hW=0, brk_pedal_pml=0)
         s.tx(tm_trq_dNm=tm, eng_trq_dNm=4500, eng_on=1, eng_spd_req_rpm=1500, clutch_closed=1)
     assert s.hits()["fallback"] == 0
+
+
+def test_f6_no_clutch_and_no_fuel_at_engine_overspeed():
+    """F6: the clutch stayed closed with 668 Nm of engine torque at 3200 rpm (the
+    engine's maximum is eng_spd_max_rpm, 2100). The clutch opens above the maximum; the
+    engine gets no fuel above the maximum plus the cross-check's band."""
+    hi = CAL.eng_spd_max_rpm
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    cmd = dict(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, eng_trq_dNm=1000)
+    for shaft in (1500, 1800, hi):
+        s.rx(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
+        assert s.tx(**cmd).clutch_closed == 1, shaft
+    s.rx(tm_spd_rpm=hi + 1, eng_spd_rpm=hi + 1)
+    o = s.tx(**cmd)
+    assert o.clutch_closed == 0 and o.eng_trq_dNm == 0, "open: the engine has nothing to push"
+    over = hi + CAL.eng_spd_plaus_rpm
+    for ecu, fuel in ((over, 600), (over + 1, 0)):  # APU on its own shaft
+        t = released_layer(eng_spd_rpm=ecu)
+        t.rx(eng_spd_rpm=ecu)
+        assert t.tx(eng_on=1, eng_spd_req_rpm=hi, eng_trq_dNm=600, isg_trq_dNm=-600).eng_trq_dNm == fuel, ecu

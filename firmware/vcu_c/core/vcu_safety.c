@@ -237,6 +237,13 @@ static void apu_balance(vcu_outputs_t *cmd)
     }
 }
 
+/* Engine speed above which it gets no fuel: its maximum plus the cross-check's band, so
+ * an APU's overshoot of its set-point does not cut it. */
+static int32_t eng_spd_over_rpm(const vcu_calib_t *cal)
+{
+    return (int32_t)cal->eng_spd_max_rpm + (int32_t)cal->eng_spd_plaus_rpm;
+}
+
 /* R4: clutch and engine only where the engine can run, on a healthy engine side. */
 static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                               vcu_outputs_t *cmd)
@@ -254,12 +261,13 @@ static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, con
     }
     if (cmd->clutch_closed != 0u) {
         const int32_t need = (s->clutch_prev != 0u) ? cal->clutch_hold_min_rpm : cal->eng_spd_min_rpm;
-        if (shaft < need) {
-            cmd->clutch_closed = 0u;
+        if ((shaft < need) || (shaft > cal->eng_spd_max_rpm)) {
+            cmd->clutch_closed = 0u; /* the engine would stall or overspeed */
         }
     }
-    const uint8_t fuel_ok = (uint8_t)((in->eng_spd_rpm >= cal->eng_spd_min_rpm) &&
-                                      ((cmd->clutch_closed == 0u) || (shaft >= cal->eng_spd_min_rpm)));
+    const uint8_t fuel_ok =
+        (uint8_t)((in->eng_spd_rpm >= cal->eng_spd_min_rpm) && (in->eng_spd_rpm <= eng_spd_over_rpm(cal)) &&
+                  ((cmd->clutch_closed == 0u) || (shaft >= cal->eng_spd_min_rpm)));
     if (fuel_ok == 0u) {
         cmd->eng_trq_dNm = 0; /* eng_on may stay: the ISG spins the engine up first */
     }
@@ -439,12 +447,13 @@ static uint8_t engine_side_holds(const vcu_safety_t *s, const vcu_calib_t *cal, 
     uint8_t ok = 1u;
     if (cmd->clutch_closed != 0u) {
         const int32_t need_rpm = (s->clutch_prev != 0u) ? cal->clutch_hold_min_rpm : cal->eng_spd_min_rpm;
-        ok = (uint8_t)(ok & (uint8_t)(shaft_rpm >= need_rpm));
+        ok = (uint8_t)(ok & within(shaft_rpm, need_rpm, cal->eng_spd_max_rpm));
     } else {
         ok = (uint8_t)(ok & within(cmd->eng_trq_dNm, 0, vcu_max_i32(-(int32_t)cmd->isg_trq_dNm, 0)));
     }
     if (cmd->eng_trq_dNm > 0) {
-        ok = (uint8_t)(ok & (uint8_t)((cmd->eng_on != 0u) && (in->eng_spd_rpm >= cal->eng_spd_min_rpm) &&
+        ok = (uint8_t)(ok & (uint8_t)((cmd->eng_on != 0u) &&
+                                      within(in->eng_spd_rpm, cal->eng_spd_min_rpm, eng_spd_over_rpm(cal)) &&
                                       ((cmd->clutch_closed == 0u) || (shaft_rpm >= cal->eng_spd_min_rpm))));
     }
     return ok;
