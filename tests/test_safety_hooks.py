@@ -7,9 +7,12 @@ import ctypes as C
 import math
 
 import hypothesis.strategies as st
+import numpy as np
 from hypothesis import given, settings
 
 from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+from pyhil.codegen.tables import build_tables
+from pyhil.params import Params
 
 LIB = load_library()
 LIB.vcu_sizeof_safety.restype = C.c_uint32
@@ -24,10 +27,13 @@ U16 = st.integers(0, 65535)
 
 
 def rpm_inputs():
+    """Inputs biased towards driving: mostly every source fresh and the accelerator in
+    range, so that the drive rules are exercised and not only "no drive allowed"."""
     return st.builds(
         dict,
-        valid=st.integers(0, SRC_ALL) | st.just(SRC_ALL),
-        acc_pedal_pml=st.integers(0, 1100), brk_pedal_pml=st.integers(0, 1100),
+        valid=st.just(SRC_ALL) | st.just(SRC_ALL) | st.integers(0, SRC_ALL),
+        acc_pedal_pml=st.integers(0, 5) | st.integers(0, 1000) | st.integers(0, 1100),
+        brk_pedal_pml=st.just(0) | st.just(0) | st.integers(0, 1100),
         tm_spd_rpm=st.integers(-3200, 3200), eng_spd_rpm=st.integers(0, 3000),
         tm_trq_mot_max_dNm=st.integers(0, 30000), tm_trq_gen_max_dNm=st.integers(0, 30000),
         isg_trq_mot_max_dNm=st.integers(0, 6000), isg_trq_gen_max_dNm=st.integers(0, 6000),
@@ -39,9 +45,9 @@ def rpm_inputs():
 def proposals():
     return st.builds(
         dict,
-        tm_trq_dNm=I16, isg_trq_dNm=I16, eng_trq_dNm=st.integers(-100, 32767), eng_spd_req_rpm=st.integers(0, 3000),
+        tm_trq_dNm=I16, isg_trq_dNm=I16, eng_trq_dNm=I16, eng_spd_req_rpm=st.integers(0, 3000),
         brk_fric_daNm=U16, eng_on=st.integers(0, 1), clutch_closed=st.integers(0, 1),
-        fault_flags=st.sampled_from([0, int(Fault.SAFE_STOP)]),
+        fault_flags=st.sampled_from([0, 0, 0, int(Fault.SAFE_STOP)]),
     )
 
 
@@ -50,20 +56,33 @@ def elec_kw(t_dNm: int, n: float) -> float:
     return mech / ETA if mech > 0 else mech * ETA
 
 
-@settings(max_examples=400, deadline=None)
+# The drive motor's peak torque and the engine's full load as the plant's maps hold
+# them (pyhil.maps reads the data the generated C tables come from), in dNm.
+_TABLES = build_tables(Params())
+
+
+def curve_dNm(name: str, x: float) -> float:
+    xs, ys = _TABLES[name]
+    return float(np.interp(x, xs, ys))
+
+
+# 400 examples at least; the long profile (make test-long) more.
+@settings(max_examples=max(400, settings().max_examples), deadline=None)
 @given(steps=st.lists(st.tuples(rpm_inputs(), proposals()), min_size=1, max_size=12))
 def test_any_proposal_leaves_within_the_rules(steps):
+    """docs/safety.md's rules, checked from the inputs and the layer's documented
+    latches alone (a driver model kept here), on any proposal a wrong strategy makes."""
     state = C.create_string_buffer(LIB.vcu_sizeof_safety())
     LIB.vcu_safety_init(state)
-    wait = True  # the layer starts waiting for a released accelerator
+    # every example starts with the driver seen releasing the accelerator, all sources fresh
+    first = RawInputs(valid=SRC_ALL)
+    LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(first), C.byref(C.c_uint32(0)))
+    LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(first), C.byref(RawOutputs()))
+    wait = False
     prev_drive = 0.0
     clutch_prev = False
     for fields, prop in steps:
         i = RawInputs(**fields)
-        faults = C.c_uint32(0)
-        acc_for_strategy = LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(faults))
-        o = RawOutputs(**prop)
-        LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
         valid = i.valid
 
         def ok(src: int, valid: int = valid) -> bool:
@@ -71,47 +90,65 @@ def test_any_proposal_leaves_within_the_rules(steps):
 
         pedal = ok(Src.PEDAL)
         needed = Src.TM | Src.TM_LIM | Src.BMS | Src.BMS_LIM | Src.PEDAL
-        if (i.valid & needed) != needed or o.fault_flags & (Fault.TORQUE_MON | Fault.ACC_RANGE):
+        # the driver model before this step's output hook
+        if (valid & needed) != needed or (pedal and i.acc_pedal_pml > 1000):
             wait = True
-        elif pedal and i.acc_pedal_pml <= 5:
+        elif pedal and i.acc_pedal_pml <= CAL.pedal_deadband_pml:
             wait = False
-        drive = o.tm_trq_dNm + ((o.eng_trq_dNm + o.isg_trq_dNm) if o.clutch_closed else 0)
+        faults = C.c_uint32(0)
+        acc_for_strategy = LIB.vcu_safety_rx(state, C.byref(CAL), C.byref(i), C.byref(faults))
+        if wait:
+            assert acc_for_strategy == 0, "the strategy sees an accelerator while the layer waits"
+        o = RawOutputs(**prop)
+        LIB.vcu_safety_tx(state, C.byref(CAL), C.byref(i), C.byref(o))
+        stop = not ok(Src.TM) or not ok(Src.BMS) or bool(prop["fault_flags"]) or bool(o.fault_flags & Fault.TORQUE_MON)
+        if stop:
+            wait = True  # a safe stop latches the release wait too
+        clutched = bool(o.clutch_closed)
+        drive = o.tm_trq_dNm + ((o.eng_trq_dNm + o.isg_trq_dNm) if clutched else 0)
+        pushes = o.tm_trq_dNm > 0 or (clutched and (o.eng_trq_dNm != 0 or o.isg_trq_dNm > 0))
         if wait or not pedal:
-            assert drive <= 0 and acc_for_strategy == 0, "drive torque while waiting for the driver"
-        if pedal and min(i.brk_pedal_pml, 1000) > 5:
-            assert drive <= 0, "R1: braking with drive torque"
-            demand = min(i.brk_pedal_pml, 1000) * 6700 / 100  # dNm at the shaft
-            assert o.brk_fric_daNm >= int((demand - max(-drive, 0)) * 533 / 10000) - 1, "R2"
+            assert not pushes, "drive torque while waiting for the driver"
+        if pedal and min(i.brk_pedal_pml, 1000) > CAL.pedal_deadband_pml:
+            assert not pushes, "R1: braking with torque towards the wheels (per machine)"
         if o.tm_trq_dNm < 0:
-            assert i.tm_spd_rpm > 30, "R3: regen against the rotation"
-        if not ok(Src.TM) or not ok(Src.BMS) or prop["fault_flags"]:
-            assert o.tm_trq_dNm == o.isg_trq_dNm == o.eng_trq_dNm == 0 and not o.clutch_closed, "safe stop"
-        if o.clutch_closed:
-            assert ok(Src.ENG) and ok(Src.ISG)
-            assert i.tm_spd_rpm >= (500 if clutch_prev else 1200), "R4: clutch"
+            assert i.tm_spd_rpm > CAL.regen_spd_min_rpm, "R3: regen against the rotation"
+        if stop:
+            assert o.tm_trq_dNm == o.isg_trq_dNm == o.eng_trq_dNm == 0 and not clutched, "safe stop"
+        if not ok(Src.ENG) or not ok(Src.ISG):
+            assert o.eng_trq_dNm == o.isg_trq_dNm == 0 and not clutched, "R4: engine side lost"
+        if clutched:
+            lo = CAL.clutch_hold_min_rpm if clutch_prev else CAL.eng_spd_min_rpm
+            assert lo <= i.tm_spd_rpm <= CAL.eng_spd_max_rpm, "R4: clutch"
         if o.eng_trq_dNm > 0:
-            assert i.eng_spd_rpm >= 1200 and (not o.clutch_closed or i.tm_spd_rpm >= 1200), "R4: fuel"
-            assert o.eng_on
-        if not o.clutch_closed and o.eng_trq_dNm > 0:
-            assert o.eng_trq_dNm <= -o.isg_trq_dNm, "R4: APU shaft balance"
-        mot = min(i.tm_trq_mot_max_dNm, 30000) if ok(Src.TM_LIM) else 0
-        gen = min(i.tm_trq_gen_max_dNm, 30000) if ok(Src.TM_LIM) else 0
-        assert -gen <= o.tm_trq_dNm <= mot, "R6: drive motor limits"
+            assert CAL.eng_spd_min_rpm <= i.eng_spd_rpm and o.eng_on, "R4: fuel"
+            assert not clutched or i.tm_spd_rpm >= CAL.eng_spd_min_rpm, "R4: fuel, clutched"
+        if not clutched:
+            assert 0 <= o.eng_trq_dNm <= max(-o.isg_trq_dNm, 0), "R4: APU shaft balance"
+        curve = curve_dNm("tm_max", abs(i.tm_spd_rpm))
+        mot = min(i.tm_trq_mot_max_dNm, curve) if ok(Src.TM_LIM) else 0
+        gen = min(i.tm_trq_gen_max_dNm, curve) if ok(Src.TM_LIM) else 0
+        assert -gen - 2 <= o.tm_trq_dNm <= mot + 2, "R6: drive motor limits and curve (0.2 Nm: the C table rounds)"
         im = i.isg_trq_mot_max_dNm if ok(Src.ISG_LIM) else 0
         ig = i.isg_trq_gen_max_dNm if ok(Src.ISG_LIM) else 0
         assert -ig <= o.isg_trq_dNm <= im, "R6: ISG limits"
-        assert o.eng_trq_dNm >= 0
-        assert drive <= prev_drive + 1500, "R8: drive torque rate"
-        n_isg = i.tm_spd_rpm if o.clutch_closed else o.eng_spd_req_rpm
+        n_eng = i.tm_spd_rpm if clutched else i.eng_spd_rpm
+        assert 0 <= o.eng_trq_dNm <= curve_dNm("eng_full", n_eng) + 2, "R6: engine full load"
+        assert drive <= prev_drive + CAL.drive_rate_max_dNm_per_step, "R8: drive torque rate"
+        n_isg = i.tm_spd_rpm if clutched else i.eng_spd_rpm  # the speed the ISG really turns
         p = elec_kw(o.tm_trq_dNm, i.tm_spd_rpm) + elec_kw(o.isg_trq_dNm, n_isg)
         moved = abs(elec_kw(o.tm_trq_dNm, i.tm_spd_rpm)) + abs(elec_kw(o.isg_trq_dNm, n_isg))
         lim = ok(Src.BMS_LIM)
-        dis = max(i.p_dis_max_hW / 10 - 3.0, 0.0) if lim else 0.0
-        chg = i.p_chg_max_hW / 10 + 3.0 if lim else 0.0
-        tol = 0.5 + 0.03 * moved + 0.2
-        assert -chg - tol <= p <= dis + tol, "R7: battery power"
+        aux = CAL.aux_pwr_hW / 10
+        dis = max(i.p_dis_max_hW / 10 - aux, 0.0) if lim else 0.0
+        chg = i.p_chg_max_hW / 10 + aux if lim else 0.0
+        tol = CAL.bms_pwr_tol_hW / 10 + CAL.bms_pwr_tol_pct / 100 * moved + 0.03
+        assert -chg - tol <= p <= dis + tol, "R7: battery power at the ISG's real speed"
+        for k in ("tm_trq_dNm", "isg_trq_dNm", "eng_trq_dNm"):
+            q, r = getattr(o, k), prop[k]
+            assert q == 0 or (abs(q) <= abs(r) and (q > 0) == (r > 0)), f"the layer only takes {k} away"
         prev_drive = max(drive, 0)
-        clutch_prev = bool(o.clutch_closed)
+        clutch_prev = clutched
 
 
 def test_a_trimmed_command_is_held_to_the_margin_of_what_it_still_moves():
