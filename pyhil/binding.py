@@ -338,7 +338,11 @@ VCU_OK, VCU_ERR_ARG, VCU_ERR_CALIB, VCU_ERR_STATE, VCU_ERR_REJECTED = 0, -1, -2,
 
 
 class Vcu:
-    """One controller instance. Not thread-safe; each instance owns its state."""
+    """One controller instance. Not thread-safe; each instance owns its state.
+
+    `calib` is the calibration handed to vcu_init. The controller checks and keeps its
+    own copy (vcu_core.h), so a change of `calib` does nothing until `reset()` passes it
+    through vcu_init and its check again."""
 
     def __init__(self, lib: C.CDLL | None = None, calib: RawCalib | None = None) -> None:
         self._lib = lib if lib is not None else load_library()
@@ -361,8 +365,9 @@ class Vcu:
         return out
 
     def reset(self) -> None:
-        """vcu_init: a controller reset (also mid-drive). A calibration that the
-        firmware's check rejects raises BindingError naming the broken rule."""
+        """vcu_init: a controller reset (also mid-drive), with `calib` as it is now. A
+        calibration that the firmware's check rejects raises BindingError naming the
+        broken rule, and leaves the controller refusing every call."""
         self._raw_out = RawOutputs()
         rc = self._lib.vcu_init(self._ctx, C.byref(self.calib))
         if rc != VCU_OK:

@@ -320,6 +320,41 @@ def test_default_calibration_passes_its_check(lib):
     assert lib.vcu_calib_check(C.byref(cal)) == 0 and lib.vcu_calib_problem(C.byref(cal)) == b""
 
 
+ROLLING_BACK = {"valid": 0x1FF, "tm_spd_rpm": -305, "veh_spd_c01kmh": 1000, "soc_c01pct": 5000,
+                "brk_pedal_pml": 300, "tm_trq_mot_max_dNm": 30000, "tm_trq_gen_max_dNm": 30000,
+                "isg_trq_mot_max_dNm": 6000, "isg_trq_gen_max_dNm": 6000, "p_dis_max_hW": 3000,
+                "p_chg_max_hW": 3000}
+
+
+def test_a_change_to_the_callers_calibration_after_init_is_not_used(lib):
+    """Review F5: vcu_init checked the calibration, then kept a pointer to the caller's
+    memory, so a later write there (a RAM calibration, an XCP write, a stray pointer) ran
+    unchecked: regen_spd_min_rpm = -32768 gave -1200 Nm rolling backwards (R3). The
+    context keeps its own checked copy; a new calibration goes through vcu_init."""
+    v = Vcu(lib)
+    rolling_back = [v.step_raw(RawInputs(**ROLLING_BACK)).tm_trq_dNm for _ in range(4)]
+    assert rolling_back == [0] * 4, "R3: no regenerative torque rolling backwards"
+    v.calib.regen_spd_min_rpm = -32768
+    assert lib.vcu_calib_check(C.byref(v.calib)) == VCU_ERR_CALIB
+    after = [v.step_raw(RawInputs(**ROLLING_BACK)).tm_trq_dNm for _ in range(4)]
+    assert after == [0] * 4, "the caller's changed struct is not what the core runs on"
+    with pytest.raises(BindingError, match="regen_spd_min_rpm"):
+        v.reset()  # the only way in for a new calibration: vcu_init and its check
+
+
+def test_a_new_calibration_takes_effect_only_through_vcu_init(lib):
+    """The context runs on the copy vcu_init checked: a valid change of the caller's
+    struct (here the brake torque at full pedal) acts after reset() and not before."""
+    v = Vcu(lib)
+    braking = dict(ROLLING_BACK, tm_spd_rpm=0, veh_spd_c01kmh=0, brk_pedal_pml=1000)
+    friction = v.step_raw(RawInputs(**braking)).brk_fric_daNm
+    assert friction == 6700 * 10 * 533 // 10000
+    v.calib.brk_trq_max_Nm = 6000
+    assert v.step_raw(RawInputs(**braking)).brk_fric_daNm == friction
+    v.reset()
+    assert v.step_raw(RawInputs(**braking)).brk_fric_daNm == 6000 * 10 * 533 // 10000
+
+
 def test_public_functions_check_their_arguments(lib):
     ctx = C.create_string_buffer(lib.vcu_sizeof_ctx())
     assert lib.vcu_init(None, None) == VCU_ERR_ARG

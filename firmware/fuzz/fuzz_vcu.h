@@ -90,7 +90,7 @@ typedef struct {
 
 typedef struct {
     vcu_t v;
-    vcu_calib_t cal; /* the core keeps a pointer to it: it lives as long as the context */
+    vcu_calib_t cal; /* the calibration under test (the core checks and keeps its own copy) */
     fz_model_t m;
     uint8_t *frame_buf; /* heap block; payloads sit at its end so ASan sees over-reads */
     fz_tamper_t tamper;

@@ -95,7 +95,7 @@ static uint8_t decode(vcu_t *v, int32_t idx, const uint8_t buf[8])
 
 static uint32_t timeout_ms(const vcu_t *v, uint32_t idx)
 {
-    return (uint32_t)phsb_msgs[idx].cycle_ms * v->cal->rx_timeout_cycles;
+    return (uint32_t)phsb_msgs[idx].cycle_ms * v->cal.rx_timeout_cycles;
 }
 
 int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
@@ -103,7 +103,7 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
     if (v == NULL) {
         return VCU_ERR_ARG;
     }
-    if (v->cal == NULL) {
+    if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
     const int32_t idx = phsb_msg_find(id);
@@ -134,7 +134,7 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
         const uint8_t restart =
             (uint8_t)((slot->seen == 0u) || (slot->age_ms > timeout_ms(v, (uint32_t)idx)));
         const uint8_t counter_ok =
-            (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= v->cal->e2e_max_counter_step)));
+            (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= v->cal.e2e_max_counter_step)));
         const uint8_t checksum_ok = (uint8_t)(buf[dlc - 1u] == vcu_e2e_checksum(id, buf, dlc));
         if ((checksum_ok == 0u) || (counter_ok == 0u)) {
             v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
@@ -163,7 +163,7 @@ static uint16_t rx_valid_mask(const vcu_t *v)
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
         const vcu_rx_slot_t *slot = &v->rx[i];
         if ((rx_source[i] != 0u) && (slot->seen != 0u) && (slot->age_ms <= timeout_ms(v, i)) &&
-            (slot->bad_run < v->cal->e2e_fault_frames)) {
+            (slot->bad_run < v->cal.e2e_fault_frames)) {
             valid |= rx_source[i];
         }
     }
@@ -261,7 +261,7 @@ int32_t vcu_task_10ms(vcu_t *v)
     if (v == NULL) {
         return VCU_ERR_ARG;
     }
-    if (v->cal == NULL) {
+    if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
     age_slots(v, VCU_STEP_MS);
@@ -280,7 +280,7 @@ int32_t vcu_tick_missed(vcu_t *v, uint32_t periods)
     if (v == NULL) {
         return VCU_ERR_ARG;
     }
-    if (v->cal == NULL) {
+    if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
     /* Ages saturate at 65.535 s, far beyond any timeout: clamp the product first. */
@@ -308,7 +308,7 @@ int32_t vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n)
     if ((v == NULL) || ((frames == NULL) && (n > 0u))) {
         return VCU_ERR_ARG;
     }
-    if (v->cal == NULL) {
+    if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
     int32_t accepted = 0;

@@ -145,8 +145,17 @@ typedef struct {
     uint32_t hits[VCU_SAFETY_RULES]; /* how often each rule changed a command */
 } vcu_safety_t;
 
+/* The controller's whole state; the caller owns it (static on an MCU, no heap).
+ * vcu_init() must run before any other call: it clears the context, copies the
+ * calibration into it and checks that copy. The core then reads only its own copy, never
+ * the caller's struct again, so a later write there (a RAM calibration, an XCP or UDS
+ * write, a stray pointer) changes nothing; a new calibration must go through vcu_init()
+ * and its check (a reset: the rule state starts again). A refused context (cal_ok 0)
+ * refuses every call with VCU_ERR_STATE; that is detectable after a failed vcu_init()
+ * and on zeroed memory (a static vcu_t before init), not on memory never initialised. */
 typedef struct {
-    const vcu_calib_t *cal; /* NULL: not initialised (vcu_init failed or not called) */
+    uint8_t cal_ok;  /* 1: vcu_init accepted cal; 0: refused or not initialised */
+    vcu_calib_t cal; /* the checked calibration, by value: the only one the core reads */
     /* rule state */
     uint8_t energy_mode;
     uint8_t clutch_closed;
@@ -174,10 +183,12 @@ typedef struct {
     vcu_outputs_t last_out;
 } vcu_t;
 
-/* cal may be NULL for vcu_calib_default. A calibration that fails vcu_calib_check()
- * is refused (VCU_ERR_CALIB) and the context stays unusable: the port reports it and
- * does not start. After init (also a reset mid-drive) no drive torque is given
- * until the accelerator has been seen released. */
+/* cal may be NULL for vcu_calib_default. The calibration is copied into the context
+ * and the copy checked: a calibration that fails vcu_calib_check() is refused
+ * (VCU_ERR_CALIB) and the context stays unusable (cleared, cal_ok 0): the port reports it
+ * and does not start. The caller's struct may change or go away afterwards. After init
+ * (also a reset mid-drive) no drive torque is given until the accelerator has been seen
+ * released. */
 int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal);
 
 /* Signal level: one 10 ms step of the rules and the safety layer. */

@@ -17,12 +17,15 @@ int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal)
         return VCU_ERR_ARG;
     }
     *v = (vcu_t){0};
-    const vcu_calib_t *use = (cal != NULL) ? cal : &vcu_calib_default;
-    const int32_t rc = vcu_calib_check(use);
+    /* Copy first, then check the copy: what was checked is exactly what runs, whatever
+     * happens to the caller's struct meanwhile or later. */
+    v->cal = (cal != NULL) ? *cal : vcu_calib_default;
+    const int32_t rc = vcu_calib_check(&v->cal);
     if (rc != VCU_OK) {
-        return rc; /* v->cal stays NULL: every later call is refused */
+        *v = (vcu_t){0}; /* cal_ok 0: every later call is refused */
+        return rc;
     }
-    v->cal = use;
+    v->cal_ok = 1u;
     v->energy_mode = (uint8_t)VCU_EM_EV;
     vcu_safety_init(&v->safety);
     return VCU_OK;
@@ -43,7 +46,7 @@ static uint16_t abs_diff_u16(uint16_t a, uint16_t b)
  * explains them. */
 static uint16_t supervise_soc(vcu_t *v, const vcu_inputs_t *in, uint8_t charged, uint32_t *faults)
 {
-    const vcu_calib_t *cal = v->cal;
+    const vcu_calib_t *cal = &v->cal;
     if ((in->valid & VCU_SRC_BMS) == 0u) {
         return v->soc_accepted_c01pct;
     }
@@ -89,9 +92,9 @@ static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint32_t *faul
         spd_ok = 0u;
     }
     if ((spd_ok != 0u) && (tm_ok != 0u)) {
-        if (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal->spd_plaus_c01kmh) {
+        if (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal.spd_plaus_c01kmh) {
             /* Capped at the threshold, so recovery takes as long as detection. */
-            if (v->spd_implaus_run < v->cal->spd_plaus_steps) {
+            if (v->spd_implaus_run < v->cal.spd_plaus_steps) {
                 v->spd_implaus_run++;
             }
         } else if (v->spd_implaus_run > 0u) {
@@ -100,7 +103,7 @@ static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint32_t *faul
             /* agreeing */
         }
     }
-    if (v->spd_implaus_run >= v->cal->spd_plaus_steps) {
+    if (v->spd_implaus_run >= v->cal.spd_plaus_steps) {
         v->spd_implaus = 1u;
     } else if (v->spd_implaus_run == 0u) {
         v->spd_implaus = 0u;
@@ -146,7 +149,7 @@ static uint8_t charge_edge(vcu_t *v, const vcu_inputs_t *in, uint16_t v_c01kmh)
     }
     const uint8_t now = (uint8_t)(in->charge_event != 0u);
     const uint8_t edge =
-        (uint8_t)((now != 0u) && (v->charge_prev == 0u) && (v_c01kmh < v->cal->charge_spd_max_c01kmh));
+        (uint8_t)((now != 0u) && (v->charge_prev == 0u) && (v_c01kmh < v->cal.charge_spd_max_c01kmh));
     v->charge_prev = now;
     return edge;
 }
@@ -161,10 +164,10 @@ int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
     if ((v == NULL) || (in == NULL) || (out == NULL)) {
         return VCU_ERR_ARG;
     }
-    if (v->cal == NULL) {
+    if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
-    const vcu_calib_t *cal = v->cal;
+    const vcu_calib_t *cal = &v->cal;
     uint32_t faults = (uint32_t)(~(uint32_t)in->valid & VCU_SRC_ALL);
     const uint16_t acc = vcu_safety_rx(&v->safety, cal, in, &faults);
     const uint16_t brk = supervise_brake(v, in, &faults);
