@@ -317,13 +317,13 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     lib.vcu_rx_frames.argtypes = [C.c_void_p, C.c_char_p, C.c_uint32]
     lib.vcu_rx_frames.restype = C.c_int32
     lib.vcu_tx_frames.argtypes = [C.c_void_p, C.c_void_p, C.c_uint32]
-    lib.vcu_tx_frames.restype = C.c_uint32
+    lib.vcu_tx_frames.restype = C.c_int32
     lib.vcu_rx_stats.argtypes = [C.c_void_p, C.POINTER(RawRxStats)]
     lib.vcu_rx_stats.restype = C.c_int32
     lib.vcu_last_outputs.argtypes = [C.c_void_p, C.POINTER(RawOutputs)]
     lib.vcu_last_outputs.restype = C.c_int32
     lib.vcu_safety_hits.argtypes = [C.c_void_p, C.POINTER(C.c_uint32), C.c_uint32]
-    lib.vcu_safety_hits.restype = C.c_uint32
+    lib.vcu_safety_hits.restype = C.c_int32
     lib.vcu_calib_defaults.argtypes = []
     lib.vcu_calib_defaults.restype = C.POINTER(RawCalib)
     lib.vcu_calib_check.argtypes = [C.POINTER(RawCalib)]
@@ -374,12 +374,21 @@ class Vcu:
             why = self._lib.vcu_calib_problem(C.byref(self.calib)).decode()
             raise BindingError(f"calibration rejected by the controller (code {rc}): {why}")
 
+    def _ok(self, rc: int, call: str) -> int:
+        """A negative code from the controller raises: after a refused reset() every
+        call is refused (VCU_ERR_STATE), and silence would look like a quiet bus."""
+        if rc < 0:
+            raise BindingError(f"{call} refused by the controller (code {rc})")
+        return rc
+
     def calib_problem(self, calib: RawCalib) -> str:
         """The first rule `calib` breaks ("" when it passes vcu_calib_check)."""
         return self._lib.vcu_calib_problem(C.byref(calib)).decode()
 
     def step_raw(self, raw: RawInputs) -> RawOutputs:
-        self._lib.vcu_step(self._ctx, C.byref(raw), C.byref(self._raw_out))
+        rc = self._lib.vcu_step(self._ctx, C.byref(raw), C.byref(self._raw_out))
+        if rc != VCU_OK:  # the rig's hot path: no call unless it failed
+            self._ok(rc, "vcu_step")
         return self._raw_out
 
     def last_raw_outputs(self) -> RawOutputs:
@@ -412,21 +421,23 @@ class Vcu:
     def safety_hits(self) -> dict[str, int]:
         """How often each safety rule changed a command since vcu_init."""
         buf = (C.c_uint32 * len(SAFETY_RULES))()
-        n = self._lib.vcu_safety_hits(self._ctx, buf, len(SAFETY_RULES))
+        n = self._ok(self._lib.vcu_safety_hits(self._ctx, buf, len(SAFETY_RULES)), "vcu_safety_hits")
         return {SAFETY_RULES[i]: int(buf[i]) for i in range(n)}
 
     def rx_frame(self, frame_id: int, data: bytes) -> None:
-        self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data))
+        """Hand in one frame; a dropped one is counted (rx_stats), not raised."""
+        if self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data)) == VCU_ERR_STATE:
+            self._ok(VCU_ERR_STATE, "vcu_rx_frame")
 
     def rx_frames(self, frames: list[tuple[int, bytes]]) -> None:
         """Hand in a block of frames with one call (vcu_rx_frames)."""
         buf = b"".join(_FRAME.pack(fid, len(d), d) for fid, d in frames)
-        self._lib.vcu_rx_frames(self._ctx, buf, len(frames))
+        self._ok(self._lib.vcu_rx_frames(self._ctx, buf, len(frames)), "vcu_rx_frames")
 
     def task_10ms_batch(self) -> list[tuple[int, bytes]]:
         """task_10ms, collecting the frames with one call (vcu_tx_frames)."""
-        self._lib.vcu_task_10ms(self._ctx)
-        n = self._lib.vcu_tx_frames(self._ctx, self._txbuf, VCU_TX_MAX)
+        self._ok(self._lib.vcu_task_10ms(self._ctx), "vcu_task_10ms")
+        n = self._ok(self._lib.vcu_tx_frames(self._ctx, self._txbuf, VCU_TX_MAX), "vcu_tx_frames")
         raw = self._txbuf.raw
         out = []
         for i in range(n):
@@ -436,7 +447,7 @@ class Vcu:
 
     def task_10ms(self) -> list[tuple[int, bytes]]:
         """Run the 10 ms task; return the frames it sends as (id, payload)."""
-        self._lib.vcu_task_10ms(self._ctx)
+        self._ok(self._lib.vcu_task_10ms(self._ctx), "vcu_task_10ms")
         out = []
         while self._lib.vcu_tx_pop(self._ctx, C.byref(self._frame)) == 1:
             out.append((self._frame.id, bytes(self._frame.data[: self._frame.dlc])))
@@ -445,12 +456,12 @@ class Vcu:
 
     def rx_stats(self) -> dict[str, int]:
         stats = RawRxStats()
-        self._lib.vcu_rx_stats(self._ctx, C.byref(stats))
+        self._ok(self._lib.vcu_rx_stats(self._ctx, C.byref(stats)), "vcu_rx_stats")
         return raw_fields(stats)
 
     def last_outputs(self) -> Outputs:
         raw = RawOutputs()
-        self._lib.vcu_last_outputs(self._ctx, C.byref(raw))
+        self._ok(self._lib.vcu_last_outputs(self._ctx, C.byref(raw)), "vcu_last_outputs")
         return Outputs.from_raw(raw)
 
 

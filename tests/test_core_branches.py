@@ -29,6 +29,7 @@ from pyhil.binding import (
     VCU_ERR_REJECTED,
     VCU_ERR_STATE,
     VCU_OK,
+    BindingError,
     EnergyMode,
     Fault,
     Inputs,
@@ -108,12 +109,86 @@ def test_a_refused_context_refuses_the_frame_level_calls_too():
     assert LIB.vcu_rx_frames(ctx, C.cast(frames, C.c_char_p), 1) == VCU_ERR_STATE
     assert LIB.vcu_tick_missed(ctx, 3) == VCU_ERR_STATE
     assert LIB.vcu_task_10ms(ctx) == VCU_ERR_STATE
-    assert stats(ctx) == (0, 0, 0), "nothing was received"
+    assert ctx.raw == bytes(len(ctx.raw)), "the refused context stays cleared: nothing received or counted"
+
+
+def refused_everywhere(ctx) -> None:
+    """Every call that takes the context refuses with VCU_ERR_STATE and writes nothing."""
+    fid, data = FrameCodec().encode("DRV_Pedal", {"acc_pedal_pml": 0})
+    frames = (RawFrame * 1)(RawFrame(fid, len(data), (C.c_uint8 * 8)(*data)))
+    raw_in = RawInputs(valid=SRC_ALL)
+    raw_out = RawOutputs(tm_trq_dNm=1234, fault_flags=0xA5A5)
+    st = RawRxStats(7, 7, 7)
+    frame = RawFrame(0x123, 3)
+    batch = C.create_string_buffer(b"\xA5" * (C.sizeof(RawFrame) * 4), C.sizeof(RawFrame) * 4)
+    hits = (C.c_uint32 * 8)(*([0xA5A5A5A5] * 8))
+    assert LIB.vcu_step(ctx, C.byref(raw_in), C.byref(raw_out)) == VCU_ERR_STATE
+    assert LIB.vcu_rx_frame(ctx, fid, data, len(data)) == VCU_ERR_STATE
+    assert LIB.vcu_rx_frames(ctx, C.cast(frames, C.c_char_p), 1) == VCU_ERR_STATE
+    assert LIB.vcu_task_10ms(ctx) == VCU_ERR_STATE
+    assert LIB.vcu_tick_missed(ctx, 1) == VCU_ERR_STATE
+    assert LIB.vcu_tx_pop(ctx, C.byref(frame)) == VCU_ERR_STATE, "an error, not 'queue empty'"
+    assert LIB.vcu_tx_frames(ctx, batch, 4) == VCU_ERR_STATE, "an error, not '0 frames'"
+    assert LIB.vcu_rx_stats(ctx, C.byref(st)) == VCU_ERR_STATE
+    assert LIB.vcu_last_outputs(ctx, C.byref(raw_out)) == VCU_ERR_STATE
+    assert LIB.vcu_safety_hits(ctx, hits, 8) == VCU_ERR_STATE
+    assert (raw_out.tm_trq_dNm, raw_out.fault_flags) == (1234, 0xA5A5), "no outputs written"
+    assert (st.unknown_id, st.bad_length, st.bad_e2e) == (7, 7, 7), "no statistics written"
+    assert (frame.id, frame.dlc) == (0x123, 3) and batch.raw == b"\xA5" * len(batch.raw), "no frames written"
+    assert list(hits) == [0xA5A5A5A5] * 8, "no hit counts written"
+
+
+def test_a_refused_context_refuses_the_queries_and_the_transmit_queue():
+    """Review F10: vcu_core.h promises that a context whose vcu_init failed refuses every
+    call, but vcu_last_outputs and vcu_rx_stats answered VCU_OK, vcu_tx_pop 0 ("queue
+    empty"), vcu_tx_frames 0 frames and vcu_safety_hits wrote 8 entries. Each now
+    returns VCU_ERR_STATE and writes nothing, the count functions included."""
+    refused_everywhere(refused_context())
+
+
+def test_a_zeroed_context_never_initialised_is_refused():
+    """A vcu_t of zeroed memory (a static one before vcu_init; the binding's buffer) is
+    refused like a failed init. Memory never written is not detectable: vcu_init first."""
+    refused_everywhere(C.create_string_buffer(LIB.vcu_sizeof_ctx()))
+
+
+def test_a_running_context_reinitialised_with_a_bad_calibration_forgets_its_state():
+    """vcu_init with a refused calibration on a context that was running: nothing of
+    the old run answers any more (outputs, counters, queue, hit counts)."""
+    vcu = Vcu(LIB)
+    for _ in range(10):
+        vcu.task_10ms()
+    LIB.vcu_rx_frame(vcu._ctx, 0x7FF, b"\0" * 8, 8)
+    LIB.vcu_task_10ms(vcu._ctx)  # frames left in the queue
+    bad = Vcu.default_calib(LIB)
+    bad.eta_elec_pct = 101
+    assert LIB.vcu_init(vcu._ctx, C.byref(bad)) == VCU_ERR_CALIB
+    refused_everywhere(vcu._ctx)
+
+
+def test_the_binding_raises_on_every_call_after_a_refused_reset():
+    """The binding passes the refusal on: after reset() raised, a call does not look
+    like a quiet controller (no frames, zero outputs) but raises BindingError too."""
+    vcu = Vcu(LIB)
+    vcu.calib.eta_elec_pct = 101
+    with pytest.raises(BindingError, match="eta_elec_pct"):
+        vcu.reset()
+    fid, data = FrameCodec().encode("DRV_Pedal", {"acc_pedal_pml": 0})
+    calls = [lambda: vcu.step(Inputs()), lambda: vcu.step_raw(RawInputs()), vcu.task_10ms, vcu.task_10ms_batch,
+             vcu.rx_stats, vcu.last_outputs, vcu.safety_hits, lambda: vcu.rx_frame(fid, data),
+             lambda: vcu.rx_frames([(fid, data)])]
+    for call in calls:
+        with pytest.raises(BindingError, match="refused by the controller"):
+            call()
+    vcu.calib.eta_elec_pct = 90
+    vcu.reset()
+    assert vcu.task_10ms(), "a good calibration through reset() makes it usable again"
 
 
 def test_every_public_function_checks_its_pointers():
-    """NULL for any pointer: VCU_ERR_ARG from the functions returning a status, 0 from
-    those returning a count (vcu_core.h: "returning how many (0 on error)")."""
+    """NULL for any pointer: VCU_ERR_ARG from every function taking a context, those
+    returning a count too (vcu_core.h: "returns how many, or < 0"); 0 from vcu_rx_ids,
+    which takes no context and returns a count only."""
     ctx = good_context()
     raw_in, raw_out, frame, rx = RawInputs(), RawOutputs(), RawFrame(), RawRxStats()
     buf = C.create_string_buffer(C.sizeof(RawFrame) * 4)
@@ -124,15 +199,15 @@ def test_every_public_function_checks_its_pointers():
     assert LIB.vcu_tx_pop(None, C.byref(frame)) == VCU_ERR_ARG
     assert LIB.vcu_rx_frames(None, buf, 1) == VCU_ERR_ARG
     assert LIB.vcu_rx_frames(ctx, None, 1) == VCU_ERR_ARG, "frames to read but no array"
-    assert LIB.vcu_tx_frames(None, buf, 4) == 0
-    assert LIB.vcu_tx_frames(ctx, None, 4) == 0
+    assert LIB.vcu_tx_frames(None, buf, 4) == VCU_ERR_ARG
+    assert LIB.vcu_tx_frames(ctx, None, 4) == VCU_ERR_ARG
     assert LIB.vcu_rx_ids(None, 16) == 0
     assert LIB.vcu_rx_stats(None, C.byref(rx)) == VCU_ERR_ARG
     assert LIB.vcu_rx_stats(ctx, None) == VCU_ERR_ARG
     assert LIB.vcu_last_outputs(None, C.byref(raw_out)) == VCU_ERR_ARG
     assert LIB.vcu_last_outputs(ctx, None) == VCU_ERR_ARG
-    assert LIB.vcu_safety_hits(None, hits, 8) == 0
-    assert LIB.vcu_safety_hits(ctx, None, 8) == 0
+    assert LIB.vcu_safety_hits(None, hits, 8) == VCU_ERR_ARG
+    assert LIB.vcu_safety_hits(ctx, None, 8) == VCU_ERR_ARG
     assert LIB.vcu_calib_problem(None) == b"no calibration (NULL)"
     assert LIB.vcu_step(ctx, C.byref(raw_in), C.byref(raw_out)) == VCU_OK, "the context is still usable"
 

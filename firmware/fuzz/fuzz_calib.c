@@ -30,10 +30,15 @@ static void refused_everywhere(fz_ctx_t *c)
     static const uint8_t frame[8] = {0};
     vcu_outputs_t out;
     vcu_frame_t f = {0};
+    vcu_rx_stats_t st;
+    uint32_t hits[VCU_SAFETY_RULES];
     if ((vcu_task_10ms(&c->v) != VCU_ERR_STATE) || (vcu_tick_missed(&c->v, 1u) != VCU_ERR_STATE) ||
         (vcu_rx_frame(&c->v, 0x110u, frame, 5u) != VCU_ERR_STATE) ||
         (vcu_rx_frames(&c->v, &f, 0u) != VCU_ERR_STATE) ||
-        (vcu_step(&c->v, &c->v.rx_in, &out) != VCU_ERR_STATE) || (vcu_tx_pop(&c->v, &f) != 0)) {
+        (vcu_step(&c->v, &c->v.rx_in, &out) != VCU_ERR_STATE) || (vcu_tx_pop(&c->v, &f) != VCU_ERR_STATE) ||
+        (vcu_tx_frames(&c->v, &f, 1u) != VCU_ERR_STATE) || (vcu_rx_stats(&c->v, &st) != VCU_ERR_STATE) ||
+        (vcu_last_outputs(&c->v, &out) != VCU_ERR_STATE) ||
+        (vcu_safety_hits(&c->v, hits, VCU_SAFETY_RULES) != VCU_ERR_STATE)) {
         fprintf(stderr, "fuzz_calib: VIOLATION API contract: a refused calibration left a usable context\n");
         abort();
     }

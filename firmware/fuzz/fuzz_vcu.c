@@ -539,7 +539,8 @@ static void check_tx(fz_ctx_t *c, const vcu_outputs_t *o)
 {
     fz_model_t *m = &c->m;
     vcu_frame_t fr[TX_MAX];
-    const uint32_t n = vcu_tx_frames(&c->v, fr, TX_MAX);
+    const int32_t got = vcu_tx_frames(&c->v, fr, TX_MAX);
+    const uint32_t n = (got > 0) ? (uint32_t)got : 0u; /* < 0: an error, caught below */
     vcu_frame_t extra;
     if (vcu_tx_pop(&c->v, &extra) != 0) {
         violation(c, 10u, o, "transmit queue not empty after %u frames", (unsigned)n);
@@ -874,12 +875,13 @@ static void api_misuse(fz_ctx_t *c)
                   (vcu_tx_pop(NULL, &f) == VCU_ERR_ARG) && (vcu_tx_pop(v, NULL) == VCU_ERR_ARG) &&
                   (vcu_rx_frames(NULL, &f, 1u) == VCU_ERR_ARG) &&
                   (vcu_rx_frames(v, NULL, 1u) == VCU_ERR_ARG) && (vcu_rx_frames(v, NULL, 0u) == 0) &&
-                  (vcu_tx_frames(NULL, &f, 1u) == 0u) && (vcu_tx_frames(v, NULL, 1u) == 0u) &&
-                  (vcu_rx_stats(NULL, &st) == VCU_ERR_ARG) && (vcu_rx_stats(v, NULL) == VCU_ERR_ARG) &&
-                  (vcu_last_outputs(NULL, &out) == VCU_ERR_ARG) &&
-                  (vcu_last_outputs(v, NULL) == VCU_ERR_ARG) && (vcu_safety_hits(NULL, hits, 8u) == 0u) &&
-                  (vcu_safety_hits(v, NULL, 8u) == 0u) &&
-                  (vcu_safety_hits(v, hits, VCU_SAFETY_RULES + 2u) == VCU_SAFETY_RULES) &&
+                  (vcu_tx_frames(NULL, &f, 1u) == VCU_ERR_ARG) &&
+                  (vcu_tx_frames(v, NULL, 1u) == VCU_ERR_ARG) && (vcu_rx_stats(NULL, &st) == VCU_ERR_ARG) &&
+                  (vcu_rx_stats(v, NULL) == VCU_ERR_ARG) && (vcu_last_outputs(NULL, &out) == VCU_ERR_ARG) &&
+                  (vcu_last_outputs(v, NULL) == VCU_ERR_ARG) &&
+                  (vcu_safety_hits(NULL, hits, 8u) == VCU_ERR_ARG) &&
+                  (vcu_safety_hits(v, NULL, 8u) == VCU_ERR_ARG) &&
+                  (vcu_safety_hits(v, hits, VCU_SAFETY_RULES + 2u) == (int32_t)VCU_SAFETY_RULES) &&
                   (hits[VCU_SAFETY_RULES] == 0u) && (vcu_rx_ids(NULL, 4u) == 0u) &&
                   (vcu_rx_ids(ids, FZ_RX_COUNT + 2u) == FZ_RX_COUNT) && (vcu_rx_ids(ids, 2u) == 2u) &&
                   (vcu_calib_check(NULL) == VCU_ERR_ARG) && (vcu_calib_problem(NULL)[0] != '\0') &&

@@ -295,6 +295,9 @@ int32_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame)
     if ((v == NULL) || (frame == NULL)) {
         return VCU_ERR_ARG;
     }
+    if (v->cal_ok == 0u) {
+        return VCU_ERR_STATE;
+    }
     if (v->tx_next >= v->tx_len) {
         return 0;
     }
@@ -321,16 +324,19 @@ int32_t vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n)
     return accepted;
 }
 
-uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
+int32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max)
 {
     if ((v == NULL) || (out == NULL)) {
-        return 0u;
+        return VCU_ERR_ARG;
+    }
+    if (v->cal_ok == 0u) {
+        return VCU_ERR_STATE;
     }
     uint32_t n = 0u;
     while ((n < max) && (vcu_tx_pop(v, &out[n]) == 1)) {
         n++;
     }
-    return n;
+    return (int32_t)n; /* at most VCU_TX_QUEUE_LEN */
 }
 
 uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max)
@@ -353,6 +359,9 @@ int32_t vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats)
     if ((v == NULL) || (stats == NULL)) {
         return VCU_ERR_ARG;
     }
+    if (v->cal_ok == 0u) {
+        return VCU_ERR_STATE;
+    }
     stats->unknown_id = v->rx_unknown_frames;
     stats->bad_length = v->rx_bad_length_frames;
     stats->bad_e2e = v->rx_bad_e2e_frames;
@@ -363,6 +372,9 @@ int32_t vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out)
 {
     if ((v == NULL) || (out == NULL)) {
         return VCU_ERR_ARG;
+    }
+    if (v->cal_ok == 0u) {
+        return VCU_ERR_STATE;
     }
     *out = v->last_out;
     return VCU_OK;

@@ -9,8 +9,11 @@
  * layer (vcu_safety.h, docs/safety.md) before it leaves vcu_step(). The core calls
  * nothing of the OS and allocates nothing: the caller owns the vcu_t.
  *
- * Functions that can fail return VCU_OK (0) or a negative VCU_ERR_* code
- * (vcu_calib.h); a context whose vcu_init() failed refuses every call.
+ * Functions that can fail return VCU_OK (0), or a count (>= 0) for those that count,
+ * or a negative VCU_ERR_* code (vcu_calib.h), as libcanard does. vcu_init() is the
+ * first call on a context; a context whose vcu_init() failed, or zeroed memory never
+ * initialised, refuses every call that takes it with VCU_ERR_STATE and writes nothing
+ * (memory never written at all may hold anything: that is not detectable).
  */
 #ifndef VCU_CORE_H
 #define VCU_CORE_H
@@ -201,13 +204,14 @@ int32_t vcu_task_10ms(vcu_t *v);
 /* The port missed this many 10 ms periods (an overrun): the receive supervision ages
  * by them, so timeouts keep counting in time rather than in tasks run. */
 int32_t vcu_tick_missed(vcu_t *v, uint32_t periods);
-/* 1 and a frame to send, 0 when the queue is empty, < 0 on error. */
+/* 1 and a frame to send, 0 when the queue is empty, < 0 on error (VCU_ERR_STATE: not
+ * initialised, so a loop `while (vcu_tx_pop(..) == 1)` ends on it too). */
 int32_t vcu_tx_pop(vcu_t *v, vcu_frame_t *frame);
 /* Batch forms, for ports (and bindings) that move frames in blocks: hand in n frames
- * (returns how many were accepted, or < 0); collect up to max frames to send,
- * returning how many (0 on error). */
+ * (returns how many were accepted, or < 0); collect up to max frames to send
+ * (returns how many, or < 0). */
 int32_t vcu_rx_frames(vcu_t *v, const vcu_frame_t *frames, uint32_t n);
-uint32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max);
+int32_t vcu_tx_frames(vcu_t *v, vcu_frame_t *out, uint32_t max);
 
 typedef struct {
     uint32_t unknown_id; /* frames of an identifier the VCU does not receive */
@@ -217,13 +221,13 @@ typedef struct {
 
 int32_t vcu_rx_stats(const vcu_t *v, vcu_rx_stats_t *stats);
 /* The identifiers the controller receives, for the port's acceptance filters;
- * returns how many (at most max are written). */
+ * returns how many (at most max are written; 0 for NULL). It takes no context. */
 uint32_t vcu_rx_ids(uint16_t *ids, uint32_t max);
 /* The commands of the last step (either API). */
 int32_t vcu_last_outputs(const vcu_t *v, vcu_outputs_t *out);
 /* How often each safety rule (docs/safety.md, R1..R8) changed a command; n entries
- * at most; returns how many were written. */
-uint32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n);
+ * at most; returns how many were written, or < 0 (nothing written). */
+int32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n);
 
 /* For bindings: sizes to check a foreign mirror of the structs against. */
 uint32_t vcu_sizeof_ctx(void);

@@ -244,17 +244,20 @@ int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out)
     return VCU_OK;
 }
 
-uint32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n)
+int32_t vcu_safety_hits(const vcu_t *v, uint32_t *hits, uint32_t n)
 {
     if ((v == NULL) || (hits == NULL)) {
-        return 0u;
+        return VCU_ERR_ARG;
+    }
+    if (v->cal_ok == 0u) {
+        return VCU_ERR_STATE;
     }
     uint32_t i = 0u;
     while ((i < n) && (i < VCU_SAFETY_RULES)) {
         hits[i] = v->safety.hits[i];
         i++;
     }
-    return i;
+    return (int32_t)i; /* at most VCU_SAFETY_RULES */
 }
 
 uint32_t vcu_sizeof_ctx(void)
