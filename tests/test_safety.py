@@ -272,23 +272,39 @@ def test_a_bad_calibration_is_rejected_without_starting(lib, field, value):
 
 
 # Each condition of each calibration rule broken on its own (the others hold at the
-# default): the check refuses it and names the rule by the field that broke it.
+# default): the check refuses it and names the rule by the field that broke it. The
+# safety envelope's bounds (docs/calibration.md, "Safety envelope") are each broken just
+# outside.
 CALIB_BREAKS = [
     ({"soc_cs_c01pct": 6500}, "soc_cs_c01pct"), ({"soc_cd_c01pct": 10001}, "soc_cd_c01pct"),
     ({"soc_cs_margin_c01pct": 3500}, "soc_cs_margin_c01pct"), ({"v_clutch_off_c01kmh": 4201}, "v_clutch_off"),
     ({"v_clutch_regen_min_c01kmh": 3801}, "v_clutch_regen_min"), ({"eng_spd_max_rpm": 1200}, "eng_spd_max_rpm"),
-    ({"brk_trq_max_Nm": 0}, "brk_trq_max_Nm"), ({"pedal_deadband_pml": 50}, "pedal_deadband_pml"),
-    ({"pedal_both_pml": 1000}, "pedal_both_pml < 1000"), ({"regen_pedal_fade_start_pml": 900}, "regen_pedal_fade"),
+    ({"pedal_deadband_pml": 20, "pedal_both_pml": 20}, "pedal_deadband_pml < pedal_both_pml"),
+    ({"regen_pedal_fade_start_pml": 900}, "regen_pedal_fade"),
     ({"regen_pedal_fade_end_pml": 1001}, "regen_pedal_fade"), ({"regen_trq_max_dNm": -1}, "regen_trq_max_dNm"),
     ({"apu_pwr_min_hW": 0}, "apu_pwr_min_hW"), ({"apu_pwr_min_hW": 451}, "apu_pwr_max_hW"),
     ({"eta_elec_pct": 101}, "eta_elec_pct"), ({"e2e_max_counter_step": 0}, "e2e_max_counter_step"),
-    ({"e2e_fault_frames": 0}, "e2e_fault_frames"), ({"e2e_fault_frames": 255}, "e2e_fault_frames"),
-    ({"soc_jump_confirm_frames": 0}, "debounce"), ({"spd_plaus_steps": 0}, "debounce"),
-    ({"eng_spd_plaus_steps": 0}, "debounce"), ({"trq_mon_steps": 0}, "debounce"),
-    ({"regen_spd_min_rpm": -1}, "regen_spd_min_rpm"), ({"clutch_hold_min_rpm": -1}, "clutch_hold_min_rpm"),
-    ({"clutch_hold_min_rpm": 1201}, "clutch_hold_min_rpm"), ({"drive_rate_max_dNm_per_step": 0}, "drive_rate"),
-    ({"trq_mon_tol_pct": 101}, "trq_mon_tol_pct"), ({"bms_pwr_tol_pct": 101}, "bms_pwr_tol_pct"),
-    ({"charge_spd_max_c01kmh": 301}, "charge_spd_max"), ({"eng_spd_plaus_rpm": 0}, "eng_spd_plaus_rpm"),
+    ({"e2e_fault_frames": 0}, "e2e_fault_frames"), ({"rx_timeout_cycles": 0}, "rx_timeout_cycles"),
+    ({"soc_jump_confirm_frames": 0}, "soc_jump_confirm_frames"), ({"spd_plaus_steps": 0}, "spd_plaus_steps"),
+    ({"eng_spd_plaus_steps": 0}, "eng_spd_plaus_steps"), ({"trq_mon_steps": 0}, "trq_mon_steps"),
+    ({"regen_spd_min_rpm": -1}, "regen_spd_min_rpm"), ({"clutch_hold_min_rpm": 1201}, "clutch_hold_min_rpm"),
+    ({"drive_rate_max_dNm_per_step": 0}, "drive_rate"), ({"charge_spd_max_c01kmh": 301}, "charge_spd_max"),
+    ({"eng_spd_plaus_rpm": 0}, "eng_spd_plaus_rpm"),
+    # the safety envelope, one step outside each bound
+    ({"pedal_deadband_pml": 21}, "pedal_deadband_pml <= 20"), ({"pedal_both_pml": 101}, "pedal_both_pml <= 100"),
+    ({"drive_rate_max_dNm_per_step": 2001}, "drive_rate_max_dNm_per_step <= 2000"),
+    ({"bms_pwr_tol_hW": 21}, "bms_pwr_tol_hW <= 20"), ({"bms_pwr_tol_pct": 11}, "bms_pwr_tol_pct <= 10"),
+    ({"aux_pwr_hW": 101}, "aux_pwr_hW <= 100"), ({"trq_mon_tol_dNm": 1001}, "trq_mon_tol_dNm <= 1000"),
+    ({"trq_mon_tol_pct": 26}, "trq_mon_tol_pct <= 25"), ({"trq_mon_steps": 26}, "trq_mon_steps <= 25"),
+    ({"eng_spd_plaus_rpm": 301}, "eng_spd_plaus_rpm <= 300"),
+    ({"eng_spd_plaus_steps": 26}, "eng_spd_plaus_steps <= 25"),
+    ({"clutch_hold_min_rpm": 299}, "300 <= clutch_hold_min_rpm"),
+    ({"eng_spd_min_rpm": 649}, "eng_spd_min_rpm >="), ({"eng_spd_max_rpm": 2101}, "eng_spd_max_rpm <="),
+    ({"brk_trq_max_Nm": 5699}, "brk_trq_max_Nm >= 5700"), ({"rx_timeout_cycles": 6}, "rx_timeout_cycles <= 5"),
+    ({"e2e_max_counter_step": 4}, "e2e_max_counter_step <= 3"), ({"e2e_fault_frames": 11}, "e2e_fault_frames <= 10"),
+    ({"spd_plaus_steps": 51}, "spd_plaus_steps <= 50"),
+    ({"soc_jump_confirm_frames": 51}, "soc_jump_confirm_frames <= 50"),
+    ({"regen_spd_min_rpm": 301}, "regen_spd_min_rpm <= 300"),
 ]
 
 
@@ -301,18 +317,63 @@ def test_each_condition_of_the_calibration_check_is_enforced(lib, change, named)
     assert named in lib.vcu_calib_problem(C.byref(cal)).decode()
 
 
-def test_the_calibration_check_accepts_its_boundaries(lib):
-    """The rules' edges that are allowed (<= and >= rather than < and >)."""
+# The edges the check allows (<= and >= rather than < and >), the safety envelope's
+# included, in two calibrations: every upper edge at once, every lower edge at once.
+CALIB_EDGES_HIGH = {
+    "soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4200, "v_clutch_regen_min_c01kmh": 3800,
+    "regen_pedal_fade_end_pml": 1000, "apu_pwr_min_hW": 450, "eta_elec_pct": 100, "charge_spd_max_c01kmh": 300,
+    "clutch_hold_min_rpm": 1200,  # = eng_spd_min_rpm
+    # the safety envelope
+    "pedal_deadband_pml": 20, "pedal_both_pml": 100, "drive_rate_max_dNm_per_step": 2000, "bms_pwr_tol_hW": 20,
+    "bms_pwr_tol_pct": 10, "aux_pwr_hW": 100, "trq_mon_tol_dNm": 1000, "trq_mon_tol_pct": 25, "trq_mon_steps": 25,
+    "eng_spd_plaus_rpm": 300, "eng_spd_plaus_steps": 25, "eng_spd_max_rpm": 2100, "rx_timeout_cycles": 5,
+    "e2e_max_counter_step": 3, "e2e_fault_frames": 10, "spd_plaus_steps": 50, "soc_jump_confirm_frames": 50,
+    "regen_spd_min_rpm": 300,
+}
+CALIB_EDGES_LOW = {
+    "regen_trq_max_dNm": 0, "eta_elec_pct": 50, "drive_rate_max_dNm_per_step": 1, "eng_spd_plaus_rpm": 1,
+    "rx_timeout_cycles": 1, "e2e_max_counter_step": 1, "e2e_fault_frames": 1, "soc_jump_confirm_frames": 1,
+    "spd_plaus_steps": 1, "eng_spd_plaus_steps": 1, "trq_mon_steps": 1, "regen_spd_min_rpm": 0,
+    "pedal_deadband_pml": 0, "bms_pwr_tol_hW": 0, "bms_pwr_tol_pct": 0, "aux_pwr_hW": 0, "trq_mon_tol_dNm": 0,
+    "trq_mon_tol_pct": 0,
+    # the safety envelope: the engine full-load map starts at 650 rpm
+    "eng_spd_min_rpm": 650, "clutch_hold_min_rpm": 300, "brk_trq_max_Nm": 5700,
+}
+
+
+@pytest.mark.parametrize("edges", [CALIB_EDGES_HIGH, CALIB_EDGES_LOW], ids=["upper", "lower"])
+def test_the_calibration_check_accepts_its_boundaries(lib, edges):
+    """Every allowed edge at once passes; the safety envelope's edges are those of
+    docs/calibration.md, and CALIB_BREAKS refuses one step beyond each."""
     cal = Vcu.default_calib(lib)
-    for field, value in {"soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4200, "v_clutch_regen_min_c01kmh": 3800,
-                         "regen_pedal_fade_end_pml": 1000, "regen_trq_max_dNm": 0, "apu_pwr_min_hW": 450,
-                         "eta_elec_pct": 100, "e2e_max_counter_step": 14, "e2e_fault_frames": 254,
-                         "regen_spd_min_rpm": 0, "clutch_hold_min_rpm": 1200, "trq_mon_tol_pct": 100,
-                         "bms_pwr_tol_pct": 100, "charge_spd_max_c01kmh": 300}.items():
+    for field, value in edges.items():
         setattr(cal, field, value)
     assert lib.vcu_calib_problem(C.byref(cal)) == b"" and lib.vcu_calib_check(C.byref(cal)) == 0
-    cal.eta_elec_pct, cal.clutch_hold_min_rpm = 50, 0
-    assert lib.vcu_calib_check(C.byref(cal)) == 0
+
+
+# Review F4: each calibration passed the check and switched a rule off (measured there).
+REVIEW_F4_CALIBRATIONS = [
+    {"pedal_deadband_pml": 998, "pedal_both_pml": 999},  # R1 off: full throttle with the brake at 99.8 %
+    {"drive_rate_max_dNm_per_step": 32767},  # R8 off: 0 to 1297 Nm in one step
+    {"eng_spd_min_rpm": 1, "clutch_hold_min_rpm": 0},  # R4 off: clutch closed, engine fuelled at 5 rpm
+    {"aux_pwr_hW": 65535},  # R7 off: 127 kW of regeneration with a charge limit of 0
+    {"bms_pwr_tol_hW": 65535}, {"bms_pwr_tol_pct": 100},  # R7 off: 163 kW drawn with a discharge limit of 0
+    {"brk_trq_max_Nm": 1},  # R2 off: full pedal, no friction
+    {"trq_mon_tol_dNm": 65535}, {"trq_mon_tol_pct": 100}, {"trq_mon_steps": 255},  # torque monitoring off
+    {"eng_spd_plaus_rpm": 65535},  # R4b off
+    {"rx_timeout_cycles": 255},  # pedal loss found after 2.55 s
+    {"e2e_max_counter_step": 14},  # every alive-counter step but 0 and 15 accepted
+]
+
+
+@pytest.mark.parametrize("change", REVIEW_F4_CALIBRATIONS, ids=[next(iter(c)) for c in REVIEW_F4_CALIBRATIONS])
+def test_a_calibration_that_switches_a_rule_off_is_refused(lib, change):
+    cal = Vcu.default_calib(lib)
+    for field, value in change.items():
+        setattr(cal, field, value)
+    with pytest.raises(BindingError, match="calibration rejected"):
+        Vcu(lib, calib=cal)
+    assert any(field in lib.vcu_calib_problem(C.byref(cal)).decode() for field in change)
 
 
 def test_default_calibration_passes_its_check(lib):

@@ -53,10 +53,24 @@ typedef struct {
     const char *rule;
 } calib_rule_t;
 
-#define CALIB_RULES 24u
+#define CALIB_RULES 34u
+
+/* The engine full-load map's speed range: R4 and R6 judge engine torque by it, and it
+ * holds its end values outside (vcu_lut), so it describes nothing beyond them. */
+static int16_t eng_map_first_rpm(void)
+{
+    return vcu_map_eng_full.x[0];
+}
+
+static int16_t eng_map_last_rpm(void)
+{
+    return vcu_map_eng_full.x[vcu_map_eng_full.n - 1u];
+}
 
 /* Each rule keeps a division, a table read or an integer range of the core sound, or
- * a hysteresis the right way round (docs/calibration.md). */
+ * a hysteresis the right way round; the safety envelope after them keeps every rule of
+ * the safety layer and of the input supervision in force (docs/calibration.md, "Safety
+ * envelope", gives each bound and why). Each message names the field it bounds. */
 static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
 {
     const calib_rule_t rules[CALIB_RULES] = {
@@ -68,11 +82,8 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
          "v_clutch_off_c01kmh <= v_clutch_on_c01kmh"},
         {(uint8_t)(c->v_clutch_regen_min_c01kmh <= c->v_clutch_off_c01kmh),
          "v_clutch_regen_min_c01kmh <= v_clutch_off_c01kmh"},
-        {(uint8_t)((c->eng_spd_min_rpm > 0) && (c->eng_spd_min_rpm < c->eng_spd_max_rpm)),
-         "0 < eng_spd_min_rpm < eng_spd_max_rpm"},
-        {(uint8_t)(c->brk_trq_max_Nm > 0), "brk_trq_max_Nm > 0"},
+        {(uint8_t)(c->eng_spd_min_rpm < c->eng_spd_max_rpm), "eng_spd_min_rpm < eng_spd_max_rpm"},
         {(uint8_t)(c->pedal_deadband_pml < c->pedal_both_pml), "pedal_deadband_pml < pedal_both_pml"},
-        {(uint8_t)(c->pedal_both_pml < 1000u), "pedal_both_pml < 1000"},
         {(uint8_t)(c->td_slew_dNm_per_step > 0), "td_slew_dNm_per_step > 0"},
         {(uint8_t)(c->regen_v_min_c01kmh < c->regen_v_full_c01kmh),
          "regen_v_min_c01kmh < regen_v_full_c01kmh"},
@@ -83,24 +94,59 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
         {(uint8_t)((c->apu_pwr_min_hW > 0u) && (c->apu_pwr_min_hW <= c->apu_pwr_max_hW)),
          "0 < apu_pwr_min_hW <= apu_pwr_max_hW"},
         {(uint8_t)((c->eta_elec_pct >= 50u) && (c->eta_elec_pct <= 100u)), "50 <= eta_elec_pct <= 100"},
-        {(uint8_t)(c->rx_timeout_cycles >= 1u), "rx_timeout_cycles >= 1"},
-        {(uint8_t)((c->e2e_max_counter_step >= 1u) && (c->e2e_max_counter_step <= 14u)),
-         "1 <= e2e_max_counter_step <= 14"},
-        {(uint8_t)((c->e2e_fault_frames >= 1u) && (c->e2e_fault_frames < 255u)),
-         "1 <= e2e_fault_frames < 255"},
-        {(uint8_t)((c->soc_jump_confirm_frames >= 1u) && (c->spd_plaus_steps >= 1u) &&
-                   (c->eng_spd_plaus_steps >= 1u) && (c->trq_mon_steps >= 1u)),
-         "debounce counts (soc_jump_confirm_frames, spd_plaus_steps, eng_spd_plaus_steps, trq_mon_steps) >= "
-         "1"},
-        {(uint8_t)(c->regen_spd_min_rpm >= 0), "regen_spd_min_rpm >= 0"},
-        {(uint8_t)((c->clutch_hold_min_rpm >= 0) && (c->clutch_hold_min_rpm <= c->eng_spd_min_rpm)),
-         "0 <= clutch_hold_min_rpm <= eng_spd_min_rpm"},
-        {(uint8_t)(c->drive_rate_max_dNm_per_step > 0), "drive_rate_max_dNm_per_step > 0"},
-        {(uint8_t)((c->trq_mon_tol_pct <= 100u) && (c->bms_pwr_tol_pct <= 100u)),
-         "trq_mon_tol_pct <= 100 and bms_pwr_tol_pct <= 100"},
         {(uint8_t)(c->charge_spd_max_c01kmh <= c->regen_v_min_c01kmh),
          "charge_spd_max_c01kmh <= regen_v_min_c01kmh"},
-        {(uint8_t)(c->eng_spd_plaus_rpm > 0u), "eng_spd_plaus_rpm > 0"},
+
+        /* Safety envelope. R1, R2, R5: a pedal up to the deadband counts as released; 2 %
+         * is beyond any sensor offset. The brake override must act on a light touch. */
+        {(uint8_t)(c->pedal_deadband_pml <= 20u), "pedal_deadband_pml <= 20"},
+        {(uint8_t)(c->pedal_both_pml <= 100u), "pedal_both_pml <= 100"},
+        /* R2: a 13 t bus must brake hard: full pedal asks 5.0 m/s2 at the least (UN
+         * R13's service-brake figure for buses) at the full load of 13.1 t:
+         * 5700 Nm x 5.33 / 0.464 m / 13100 kg. */
+        {(uint8_t)(c->brk_trq_max_Nm >= 5700), "brk_trq_max_Nm >= 5700"},
+        /* R3: regeneration only moving forward; above 10 km/h it would cut the
+         * regeneration of normal braking (friction takes it: a typo, not a tuning). */
+        {(uint8_t)((c->regen_spd_min_rpm >= 0) && (c->regen_spd_min_rpm <= 300)),
+         "0 <= regen_spd_min_rpm <= 300"},
+        /* R4, R6: the engine only within its full-load map; a closed clutch opens
+         * before the shaft drags the engine far below its 650 rpm idle. */
+        {(uint8_t)(c->eng_spd_min_rpm >= eng_map_first_rpm()), "eng_spd_min_rpm >= full-load map start"},
+        {(uint8_t)(c->eng_spd_max_rpm <= eng_map_last_rpm()), "eng_spd_max_rpm <= full-load map end"},
+        {(uint8_t)((c->clutch_hold_min_rpm >= 300) && (c->clutch_hold_min_rpm <= c->eng_spd_min_rpm)),
+         "300 <= clutch_hold_min_rpm <= eng_spd_min_rpm"},
+        /* R4b: clutched, engine and shaft speed within 300 rpm, found in 250 ms. */
+        {(uint8_t)((c->eng_spd_plaus_rpm > 0u) && (c->eng_spd_plaus_rpm <= 300u)),
+         "0 < eng_spd_plaus_rpm <= 300"},
+        {(uint8_t)((c->eng_spd_plaus_steps >= 1u) && (c->eng_spd_plaus_steps <= 25u)),
+         "1 <= eng_spd_plaus_steps <= 25"},
+        /* R7: the margin covers the power estimate's error, no more; the auxiliary
+         * load is added to the charge allowance, so it is bounded by the largest real
+         * one (air compressor, steering pump, heating and air conditioning). */
+        {(uint8_t)(c->bms_pwr_tol_hW <= 20u), "bms_pwr_tol_hW <= 20"},
+        {(uint8_t)(c->bms_pwr_tol_pct <= 10u), "bms_pwr_tol_pct <= 10"},
+        {(uint8_t)(c->aux_pwr_hW <= 100u), "aux_pwr_hW <= 100"},
+        /* R8: at most twice the demand filter's 100 Nm per step. */
+        {(uint8_t)((c->drive_rate_max_dNm_per_step > 0) && (c->drive_rate_max_dNm_per_step <= 2000)),
+         "0 < drive_rate_max_dNm_per_step <= 2000"},
+        /* Torque monitoring: a machine 100 Nm + 25 % off its command is found in 250 ms. */
+        {(uint8_t)(c->trq_mon_tol_dNm <= 1000u), "trq_mon_tol_dNm <= 1000"},
+        {(uint8_t)(c->trq_mon_tol_pct <= 25u), "trq_mon_tol_pct <= 25"},
+        {(uint8_t)((c->trq_mon_steps >= 1u) && (c->trq_mon_steps <= 25u)), "1 <= trq_mon_steps <= 25"},
+        /* Input supervision: a source lost within 5 cycles (50 ms for the pedal); the
+         * alive counter may skip two frames (AUTOSAR E2E practice: at 14 only a repeat
+         * and one step back were refused); a run of bad frames loses the source by the
+         * timeout anyway, 10 is twice the longest; a wrong wheel speed is replaced
+         * within 500 ms, a real SoC step taken within 1 s (BMS_Status: 20 ms). */
+        {(uint8_t)((c->rx_timeout_cycles >= 1u) && (c->rx_timeout_cycles <= 5u)),
+         "1 <= rx_timeout_cycles <= 5"},
+        {(uint8_t)((c->e2e_max_counter_step >= 1u) && (c->e2e_max_counter_step <= 3u)),
+         "1 <= e2e_max_counter_step <= 3"},
+        {(uint8_t)((c->e2e_fault_frames >= 1u) && (c->e2e_fault_frames <= 10u)),
+         "1 <= e2e_fault_frames <= 10"},
+        {(uint8_t)((c->spd_plaus_steps >= 1u) && (c->spd_plaus_steps <= 50u)), "1 <= spd_plaus_steps <= 50"},
+        {(uint8_t)((c->soc_jump_confirm_frames >= 1u) && (c->soc_jump_confirm_frames <= 50u)),
+         "1 <= soc_jump_confirm_frames <= 50"},
     };
     for (uint32_t i = 0u; i < CALIB_RULES; i++) {
         r[i] = rules[i];
