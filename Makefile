@@ -86,19 +86,27 @@ sanitize: setup ## the core's pytest suites against an ASan+UBSan libvcu.so (bui
 	  LD_PRELOAD=$$(gcc -print-file-name=libasan.so) $(PY) -m pytest -q --hypothesis-profile=$(SANITIZE_PROFILE) \
 	  $(SANITIZE_TESTS)
 
-# make fuzz: each harness for FUZZ_SECONDS (or FUZZ_RUNS executions); CI runs them for
-# FUZZ_CI_SECONDS. FUZZ_WAIVE=R7,... looks past violations of rules already reported
-# (firmware/fuzz/README.md); empty, every violation fails.
+# make fuzz: each harness of FUZZ_TARGETS for FUZZ_SECONDS (or FUZZ_RUNS executions); CI
+# runs those of FUZZ_TARGETS_CI for FUZZ_CI_SECONDS. FUZZ_WAIVE=R7,... looks past
+# violations of rules already reported (firmware/fuzz/README.md); empty, every
+# violation fails.
 FUZZ_SECONDS ?= 60
 FUZZ_RUNS ?=
 FUZZ_CI_SECONDS ?= 15
 FUZZ_WAIVE ?=
+FUZZ_TARGETS ?= frames calib safety
+# make test's short fuzz run. fuzz_safety (the safety layer on arbitrary proposals)
+# still fails on the core: its open findings are in firmware/fuzz/findings/ (R7, R8,
+# torque created). It joins here (FUZZ_TARGETS_CI = frames calib safety) once they are
+# fixed; the safety self-test runs already (firmware/fuzz/run.sh).
+FUZZ_TARGETS_CI ?= frames calib
 
-fuzz: setup ## libFuzzer on frames + 10 ms task and on the calibration, safety rules checked every task (FUZZ_SECONDS=60 each)
-	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) firmware/fuzz/run.sh
+fuzz: setup ## libFuzzer on frames + 10 ms task, on the calibration, and on the safety layer's hooks with arbitrary proposals; rules checked every step (FUZZ_SECONDS=60 each)
+	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
+	  firmware/fuzz/run.sh
 
 test: build cross mcu-test check-gen lint coverage sanitize ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), short fuzz, HIL on vcan
-	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS=
+	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS= FUZZ_TARGETS="$(FUZZ_TARGETS_CI)"
 	@tools/hil.sh
 
 test-long: ## the tests with many more hypothesis examples

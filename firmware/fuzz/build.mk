@@ -27,7 +27,7 @@ DIAG_CORE := $(call core_obj,diag)
 H := $(OUT)/obj/harness
 
 BINS := $(OUT)/fuzz_frames $(OUT)/fuzz_calib $(OUT)/fuzz_frames_replay $(OUT)/fuzz_calib_replay \
-        $(OUT)/fuzz_selftest
+        $(OUT)/fuzz_selftest $(OUT)/fuzz_safety $(OUT)/fuzz_safety_replay $(OUT)/fuzz_safety_selftest
 all: $(BINS)
 
 vpath %.c $(CORE) $(CORE)/gen
@@ -46,6 +46,14 @@ $(OUT)/fuzz_%: $(H)/fuzz_%.o $(H)/fuzz_vcu.o $(FUZZ_CORE)
 $(OUT)/fuzz_%_replay: $(H)/fuzz_%.o $(H)/fuzz_vcu.o $(H)/replay_main.o $(DIAG_CORE)
 	$(CC) $(SAN) $^ -o $@
 $(OUT)/fuzz_selftest: $(H)/fuzz_selftest.o $(H)/fuzz_vcu.o $(DIAG_CORE)
+	$(CC) $(SAN) $^ -o $@
+# fuzz_safety: the safety layer's hooks with its own oracle (no frame model: explicit
+# rules instead of the patterns above, which link fuzz_vcu.o).
+$(OUT)/fuzz_safety: $(H)/fuzz_safety.o $(FUZZ_CORE)
+	$(CC) -fsanitize=fuzzer,address,undefined $^ -o $@
+$(OUT)/fuzz_safety_replay: $(H)/fuzz_safety.o $(H)/replay_main.o $(DIAG_CORE)
+	$(CC) $(SAN) $^ -o $@
+$(OUT)/fuzz_safety_selftest: $(H)/fuzz_safety_selftest.o $(H)/fuzz_safety.o $(DIAG_CORE)
 	$(CC) $(SAN) $^ -o $@
 
 .PHONY: all

@@ -9,7 +9,9 @@
 #   FUZZ_FORK=1       libFuzzer's fork mode with -ignore_crashes: a long run goes on
 #                     past a finding and collects them all (still one process at a time)
 #   FUZZ_WAIVE=R7,..  violations of these rules reported once instead of stopping
-#   FUZZ_TARGETS="frames calib"   which harnesses
+#                     (fuzz_safety also takes its check names: R7-chg, take-trq, ...)
+#   FUZZ_ONLY=R8      fuzz_safety: every other check reported once instead of stopping
+#   FUZZ_TARGETS="frames calib safety"   which harnesses
 #   FUZZ_OUT=build/fuzz           binaries, corpora (kept between runs), artifacts, logs
 #   CC=clang
 # One process per harness (-jobs/-workers unset): the machine is shared.
@@ -21,7 +23,8 @@ FUZZ_RUNS=${FUZZ_RUNS:-}
 FUZZ_MAX_SECONDS=${FUZZ_MAX_SECONDS:-}
 FUZZ_FORK=${FUZZ_FORK:-}
 export FUZZ_WAIVE=${FUZZ_WAIVE:-}
-FUZZ_TARGETS=${FUZZ_TARGETS:-frames calib}
+export FUZZ_ONLY=${FUZZ_ONLY:-}
+FUZZ_TARGETS=${FUZZ_TARGETS:-frames calib safety}
 OUT=${FUZZ_OUT:-build/fuzz}
 CC=${CC:-clang}
 case "$CC" in *clang*) ;; *) CC=clang ;; esac # libFuzzer is clang's
@@ -34,6 +37,9 @@ make --no-print-directory -s -f "$FUZZ/build.mk" OUT="$OUT" CC="$CC"
 
 echo "fuzz: self-test (each rule check must catch a deliberate fault; the seeds must pass clean)"
 "$OUT/fuzz_selftest" "$FUZZ"/seeds/frames/*
+# fuzz_safety's oracle, check by check; the open findings are replayed for information
+echo "fuzz: safety self-test (each check of the safety oracle must catch its fault; the seeds must pass clean)"
+"$OUT/fuzz_safety_selftest" "$FUZZ"/seeds/safety/* --findings $(find "$FUZZ/findings" -type f -name 'safety_*' 2>/dev/null | sort)
 
 export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:symbolize=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
@@ -41,7 +47,7 @@ status=0
 for t in $FUZZ_TARGETS; do
   corpus="$OUT/corpus/$t" artifacts="$OUT/artifacts/$t/" log="$OUT/$t.log"
   mkdir -p "$corpus" "$artifacts"
-  case $t in frames) max_len=2048 ;; *) max_len=1024 ;; esac
+  case $t in frames) max_len=2048 ;; *) max_len=1024 ;; esac # safety: 44 steps of 23 bytes
   if [ -n "$FUZZ_RUNS" ]; then
     limit=(-runs="$FUZZ_RUNS"); what="$FUZZ_RUNS runs"
     [ -z "$FUZZ_MAX_SECONDS" ] || { limit+=(-max_total_time="$FUZZ_MAX_SECONDS"); what+=" (at most $FUZZ_MAX_SECONDS s)"; }
@@ -51,7 +57,7 @@ for t in $FUZZ_TARGETS; do
   [ -z "$FUZZ_FORK" ] || { limit+=(-fork=1 -ignore_crashes=1); what+=", fork mode"; }
   before=$(find "$artifacts" -type f | wc -l)
   touch "$log.start"
-  echo "fuzz: $t for $what (corpus $corpus, log $log)${FUZZ_WAIVE:+, waived: $FUZZ_WAIVE}"
+  echo "fuzz: $t for $what (corpus $corpus, log $log)${FUZZ_WAIVE:+, waived: $FUZZ_WAIVE}${FUZZ_ONLY:+, only: $FUZZ_ONLY}"
   t0=$(date +%s)
   set +e
   "$OUT/fuzz_$t" "${limit[@]}" -max_len="$max_len" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
@@ -71,8 +77,8 @@ for t in $FUZZ_TARGETS; do
   inputs=$(find "$corpus" -type f | wc -l)
   # (fork mode keeps the children's messages to itself: no count there)
   waived=""
-  if [ -n "$FUZZ_WAIVE" ] && [ -z "$FUZZ_FORK" ]; then
-    ! grep -q 'waived (FUZZ_WAIVE)' "$log" || waived=" (met a waived finding: $FUZZ_WAIVE)"
+  if [ -n "$FUZZ_WAIVE$FUZZ_ONLY" ] && [ -z "$FUZZ_FORK" ]; then
+    ! grep -q 'waived (FUZZ_' "$log" || waived=" (met a waived finding: ${FUZZ_WAIVE}${FUZZ_ONLY:+ (only $FUZZ_ONLY)})"
   fi
   if [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
     status=1
