@@ -95,11 +95,8 @@ FUZZ_RUNS ?=
 FUZZ_CI_SECONDS ?= 15
 FUZZ_WAIVE ?=
 FUZZ_TARGETS ?= frames calib safety
-# make test's short fuzz run. fuzz_safety (the safety layer on arbitrary proposals)
-# still fails on the core: its open findings are in firmware/fuzz/findings/ (R7, R8,
-# torque created). It joins here (FUZZ_TARGETS_CI = frames calib safety) once they are
-# fixed; the safety self-test runs already (firmware/fuzz/run.sh).
-FUZZ_TARGETS_CI ?= frames calib
+# make test's short fuzz run: all three harnesses.
+FUZZ_TARGETS_CI ?= frames calib safety
 
 fuzz: setup ## libFuzzer on frames + 10 ms task, on the calibration, and on the safety layer's hooks with arbitrary proposals; rules checked every step (FUZZ_SECONDS=60 each)
 	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
