@@ -165,3 +165,51 @@ def test_f6_no_clutch_and_no_fuel_at_engine_overspeed():
         t = released_layer(eng_spd_rpm=ecu)
         t.rx(eng_spd_rpm=ecu)
         assert t.tx(eng_on=1, eng_spd_req_rpm=hi, eng_trq_dNm=600, isg_trq_dNm=-600).eng_trq_dNm == fuel, ecu
+
+
+# The final check as a predicate (vcu_safety_rules_hold): it must refuse a command that
+# breaks any one rule, so that the fallback would catch a repair that undid another.
+
+import ctypes as C  # noqa: E402
+
+from test_safety_kills import LIB, RawInputs  # noqa: E402
+
+from pyhil.binding import SRC_ALL, Src  # noqa: E402
+
+LIB.vcu_safety_rules_hold.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+LIB.vcu_safety_rules_hold.restype = C.c_uint8
+
+BREAKS = {  # (inputs, command) breaking one rule, after a released, healthy step
+    "R1 brake": ({"brk_pedal_pml": 300}, {"tm_trq_dNm": 100}),
+    "R1 clutched engine": ({"brk_pedal_pml": 300, "tm_spd_rpm": 1500, "eng_spd_rpm": 1500},
+                           {"clutch_closed": 1, "eng_on": 1, "eng_trq_dNm": 100}),
+    "R3 direction": ({"tm_spd_rpm": -100}, {"tm_trq_dNm": -100}),
+    "R4 side lost": ({"valid": SRC_ALL & ~Src.ENG}, {"isg_trq_dNm": -100}),
+    "R4 clutch low": ({"tm_spd_rpm": 1000, "eng_spd_rpm": 1000}, {"clutch_closed": 1, "eng_on": 1}),
+    "R4 clutch overspeed": ({"tm_spd_rpm": 2200, "eng_spd_rpm": 2200}, {"clutch_closed": 1, "eng_on": 1}),
+    "R4 APU balance": ({"eng_spd_rpm": 1500}, {"eng_on": 1, "eng_trq_dNm": 500, "isg_trq_dNm": -100}),
+    "R4 fuel cold": ({"eng_spd_rpm": 800}, {"eng_on": 1, "eng_trq_dNm": 100, "isg_trq_dNm": -100}),
+    "R4 fuel off": ({"eng_spd_rpm": 1500}, {"eng_on": 0, "eng_trq_dNm": 100, "isg_trq_dNm": -100}),
+    "R6 motor": ({"tm_trq_mot_max_dNm": 100}, {"tm_trq_dNm": 101}),
+    "R6 motor curve": ({"tm_spd_rpm": 2400}, {"tm_trq_dNm": -5150}),
+    "R6 ISG": ({"isg_trq_gen_max_dNm": 100, "eng_spd_rpm": 1500}, {"eng_on": 1, "isg_trq_dNm": -101}),
+    "R6 engine": ({"eng_spd_rpm": 1500}, {"eng_on": 1, "eng_trq_dNm": 8300, "isg_trq_dNm": -9000}),
+    "R7 discharge": ({"p_dis_max_hW": 40, "tm_spd_rpm": 2000}, {"tm_trq_dNm": 1000}),
+    "R7 charge": ({"p_chg_max_hW": 0, "tm_spd_rpm": 2000}, {"tm_trq_dNm": -1000}),
+    "R8 rate": ({}, {"tm_trq_dNm": CAL.drive_rate_max_dNm_per_step + 1}),
+    "R5 waiting": ({"valid": SRC_ALL & ~Src.PEDAL}, {"tm_trq_dNm": 100}),
+}
+
+
+def holds(s: Layer, inp: dict, cmd: dict) -> bool:
+    """The predicate after the input hook has seen `inp` (as vcu_safety_tx calls it)."""
+    s.rx(**inp)
+    o = RawOutputs(**cmd)
+    return bool(LIB.vcu_safety_rules_hold(s.state, C.byref(CAL), C.byref(s.inp), C.byref(o)))
+
+
+def test_the_final_check_refuses_a_command_that_breaks_any_rule():
+    for name, (inp, cmd) in BREAKS.items():
+        s = released_layer()
+        assert not holds(s, inp, cmd), name
+        assert holds(s, inp, {}), f"{name}: the safe command always holds"

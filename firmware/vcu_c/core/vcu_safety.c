@@ -487,8 +487,8 @@ static uint8_t battery_holds(const vcu_calib_t *cal, const vcu_inputs_t *in, con
 
 /* Every rule as a predicate on the final command: the repairs above must leave a
  * command for which this holds; the fuzzers and tests check the same from outside. */
-static uint8_t rules_hold(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
-                          const vcu_outputs_t *cmd)
+uint8_t vcu_safety_rules_hold(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
+                              const vcu_outputs_t *cmd)
 {
     const uint8_t drive_ok =
         (uint8_t)((has(in, VCU_SRC_PEDAL) != 0u) && (s->release_wait == 0u) && (s->acc_fault == 0u) &&
@@ -619,7 +619,7 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
 
     /* The rules repair the proposal one after another; the final command is checked
      * against them all, and if a repair undid another the safe command goes out. */
-    if (rules_hold(s, cal, in, cmd) == 0u) {
+    if (vcu_safety_rules_hold(s, cal, in, cmd) == 0u) {
         cmd->tm_trq_dNm = 0;
         cmd->isg_trq_dNm = 0;
         cmd->eng_trq_dNm = 0;

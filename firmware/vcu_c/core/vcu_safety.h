@@ -43,6 +43,13 @@ uint16_t vcu_safety_rx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs
  * and adds the layer's flags to cmd->fault_flags. */
 void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd);
 
+/* The final check as a predicate: 1 if the command satisfies every rule (R1/R5 no
+ * drive, R3, R4, R6 with the torque curve, R7, R8) for these inputs and the layer's
+ * state before vcu_safety_tx updates it; vcu_safety_tx sends the safe command when it
+ * does not. Pure: it changes nothing. */
+uint8_t vcu_safety_rules_hold(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
+                              const vcu_outputs_t *cmd);
+
 /* Regenerative torque at the shaft (>= 0) that the machines report delivering in their
  * last status frames (a lost one delivers nothing): the drive motor's, and with the
  * clutch closed the ISG's and the engine's. R2 credits no more than this, and the
