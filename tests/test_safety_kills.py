@@ -656,3 +656,30 @@ def test_a_motoring_drive_motor_is_not_trimmed_for_an_overcharging_apu():
     room = 5000 + AUX_W + elec_w(2000, 1000)  # W the battery and the motor can take
     assert -o.isg_trq_dNm == pytest.approx(trq_for_w(room / ETA, 2000), abs=2)
     assert o.eng_trq_dNm == -o.isg_trq_dNm
+
+
+def test_friction_credits_only_the_regeneration_delivered():
+    """R2 with the clutch closed: the regeneration at the wheels is the drive motor's,
+    the ISG's and the engine's delivered torque together (their status frames), never
+    more than commanded; with the ISG or the engine lost the clutch opens and only the
+    drive motor's counts."""
+    inp = {"tm_spd_rpm": 1500, "eng_spd_rpm": 1500, "brk_pedal_pml": 300}
+    demand = 300 * CAL.brk_trq_max_Nm // 100
+    cmd = {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500, "tm_trq_dNm": -3000, "isg_trq_dNm": -1000}
+    cases = [  # (actual torques, lost sources, regeneration credited at the shaft)
+        ({"tm_trq_act_dNm": -3000, "isg_trq_act_dNm": -1000, "eng_trq_act_dNm": 0}, 0, 4000),
+        ({"tm_trq_act_dNm": -3000, "isg_trq_act_dNm": -1000, "eng_trq_act_dNm": 300}, 0, 3700),
+        ({"tm_trq_act_dNm": -2000, "isg_trq_act_dNm": -500, "eng_trq_act_dNm": 0}, 0, 2500),
+        ({"tm_trq_act_dNm": -9000, "isg_trq_act_dNm": -1000, "eng_trq_act_dNm": 0}, 0, 4000),
+        ({"tm_trq_act_dNm": -3000, "isg_trq_act_dNm": -1000, "eng_trq_act_dNm": 0}, Src.ISG, 3000),
+        ({"tm_trq_act_dNm": -3000, "isg_trq_act_dNm": -1000, "eng_trq_act_dNm": 300}, Src.ENG, 3000),
+    ]
+    for act, lost, credited in cases:
+        s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+        s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
+        s.rx(**inp, **act)
+        s.inp.valid = SRC_ALL & ~lost  # lost after the input hook: the output hook sees it
+        o = s.tx(**cmd)
+        # the engine side lost opens the clutch (R4): only the drive motor's regeneration counts
+        assert bool(o.clutch_closed) == (not lost)
+        assert o.brk_fric_daNm == (demand - credited) * 533 // 10000, (act, lost)
