@@ -330,6 +330,14 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     lib.vcu_calib_check.restype = C.c_int32
     lib.vcu_calib_problem.argtypes = [C.POINTER(RawCalib)]
     lib.vcu_calib_problem.restype = C.c_char_p
+    # the safety layer's hooks on a bare state (tests call them as panda tests its hooks)
+    lib.vcu_sizeof_safety.restype = C.c_uint32
+    lib.vcu_safety_init.argtypes = [C.c_void_p]
+    lib.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
+    lib.vcu_safety_rx.restype = C.c_uint16
+    lib.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+    lib.vcu_safety_rules_hold.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
+    lib.vcu_safety_rules_hold.restype = C.c_uint8
     return lib
 
 

@@ -67,11 +67,6 @@ LIB.vcu_test_sizeof_split_in.restype = C.c_uint32
 LIB.vcu_test_sizeof_split_out.restype = C.c_uint32
 LIB.vcu_rx_ids.argtypes = [C.POINTER(C.c_uint16), C.c_uint32]
 LIB.vcu_rx_ids.restype = C.c_uint32
-LIB.vcu_sizeof_safety.restype = C.c_uint32
-LIB.vcu_safety_init.argtypes = [C.c_void_p]
-LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
-LIB.vcu_safety_rx.restype = C.c_uint16
-LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
 
 
 def refused_context() -> C.Array:

@@ -15,11 +15,6 @@ from pyhil.codegen.tables import build_tables
 from pyhil.params import Params
 
 LIB = load_library()
-LIB.vcu_sizeof_safety.restype = C.c_uint32
-LIB.vcu_safety_init.argtypes = [C.c_void_p]
-LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
-LIB.vcu_safety_rx.restype = C.c_uint16
-LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
 CAL = Vcu.default_calib(LIB)
 ETA = 0.90
 I16 = st.integers(-32768, 32767)

@@ -14,11 +14,6 @@ import pytest
 from pyhil.binding import SAFETY_RULES, SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
 
 LIB = load_library()
-LIB.vcu_sizeof_safety.restype = C.c_uint32
-LIB.vcu_safety_init.argtypes = [C.c_void_p]
-LIB.vcu_safety_rx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(C.c_uint32)]
-LIB.vcu_safety_rx.restype = C.c_uint16
-LIB.vcu_safety_tx.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
 LIB.vcu_test_safety_hits.argtypes = [C.c_void_p, C.POINTER(C.c_uint32), C.c_uint32]
 LIB.vcu_test_safety_hits.restype = C.c_uint32
 CAL = Vcu.default_calib(LIB)

@@ -172,12 +172,9 @@ def test_f6_no_clutch_and_no_fuel_at_engine_overspeed():
 
 import ctypes as C  # noqa: E402
 
-from test_safety_kills import LIB, RawInputs  # noqa: E402
+from test_safety_kills import LIB  # noqa: E402
 
 from pyhil.binding import SRC_ALL, Src  # noqa: E402
-
-LIB.vcu_safety_rules_hold.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(RawInputs), C.POINTER(RawOutputs)]
-LIB.vcu_safety_rules_hold.restype = C.c_uint8
 
 BREAKS = {  # (inputs, command) breaking one rule, after a released, healthy step
     "R1 brake": ({"brk_pedal_pml": 300}, {"tm_trq_dNm": 100}),
