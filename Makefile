@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz test test-long bench demo paper mutation clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz fuzz-long test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -95,12 +95,17 @@ FUZZ_RUNS ?=
 FUZZ_CI_SECONDS ?= 15
 FUZZ_WAIVE ?=
 FUZZ_TARGETS ?= frames calib safety
+FUZZ_LEAN ?=
 # make test's short fuzz run: all three harnesses.
 FUZZ_TARGETS_CI ?= frames calib safety
 
 fuzz: setup ## libFuzzer on frames + 10 ms task, on the calibration, and on the safety layer's hooks with arbitrary proposals; rules checked every step (FUZZ_SECONDS=60 each)
 	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
-	  firmware/fuzz/run.sh
+	  FUZZ_LEAN=$(FUZZ_LEAN) firmware/fuzz/run.sh
+
+fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M executions, lean build, nice 19, corpora in build/fuzz-long (hours)
+	@FUZZ_OUT=build/fuzz-long FUZZ_RUNS=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
+	  nice -n 19 firmware/fuzz/run.sh
 
 test: build cross mcu-test check-gen lint coverage sanitize ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), short fuzz, HIL on vcan
 	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS= FUZZ_TARGETS="$(FUZZ_TARGETS_CI)"

@@ -6,6 +6,8 @@
 #   FUZZ_SECONDS=60   time per harness (default)
 #   FUZZ_RUNS=N       a number of executions per harness instead of a time
 #   FUZZ_MAX_SECONDS  with FUZZ_RUNS: stop at this time even if the runs are not done
+#   FUZZ_LEAN=1       the core without comparison tracing: about 1.8x the executions
+#                     per second of fuzz_frames, for long runs (build.mk)
 #   FUZZ_FORK=1       libFuzzer's fork mode with -ignore_crashes: a long run goes on
 #                     past a finding and collects them all (still one process at a time)
 #   FUZZ_WAIVE=R7,..  violations of these rules reported once instead of stopping
@@ -33,7 +35,7 @@ command -v "$CC" >/dev/null || { echo "fuzz: $CC missing: apt-get install clang 
 FUZZ=firmware/fuzz
 mkdir -p "$OUT"
 # build.mk: incremental, one compiler at a time (the machine is shared)
-make --no-print-directory -s -f "$FUZZ/build.mk" OUT="$OUT" CC="$CC"
+make --no-print-directory -s -f "$FUZZ/build.mk" OUT="$OUT" CC="$CC" FUZZ_LEAN="${FUZZ_LEAN:-}"
 
 echo "fuzz: self-test (each rule check must catch a deliberate fault; the seeds must pass clean)"
 "$OUT/fuzz_selftest" "$FUZZ"/seeds/frames/*
@@ -57,6 +59,7 @@ for t in $FUZZ_TARGETS; do
   [ -z "$FUZZ_FORK" ] || { limit+=(-fork=1 -ignore_crashes=1); what+=", fork mode"; }
   before=$(find "$artifacts" -type f | wc -l)
   touch "$log.start"
+  [ -z "${FUZZ_LEAN:-}" ] || what+=", lean build (no comparison tracing)"
   echo "fuzz: $t for $what (corpus $corpus, log $log)${FUZZ_WAIVE:+, waived: $FUZZ_WAIVE}${FUZZ_ONLY:+, only: $FUZZ_ONLY}"
   t0=$(date +%s)
   set +e
