@@ -10,9 +10,10 @@ from .binding import BindingError
 from .canrig import CanRigError
 from .dbc import DbcError
 from .maps import DataFileError
+from .parallel import ParallelError
 from .scenario import BUS_MODES, ScenarioError
 
-USER_ERRORS = (BindingError, CanRigError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
+USER_ERRORS = (ParallelError, BindingError, CanRigError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -93,6 +94,36 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_regress(args: argparse.Namespace) -> int:
+    """A suite: every scenario judged by its criteria and baseline; exit 1 if any fails."""
+    from .regress.suite import Regression
+
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers {args.workers}: at least 1")
+    out = args.out or Path("results/regress") / (args.suite.stem if args.suite.is_file() else args.suite.name)
+    reg = Regression(args.suite, out, bus=args.bus, update_baseline=args.update_baseline, workers=args.workers,
+                     scheduler=args.scheduler)
+    print(f"regress: {len(reg.scenarios)} scenarios of {args.suite}"
+          f"{' on ' + args.bus if args.bus else ''}, output in {out}", flush=True)
+
+    def done(r: dict) -> None:
+        j = r["job"]
+        what = "error: " + r["error"] if "error" in r else f"ran in {r['wall_s']:.1f} s"
+        print(f"  {j.out_dir.relative_to(out)} [{j.bus}]: {what}", flush=True)
+
+    results = reg.run(done)
+    paths = reg.write(results)
+    for r in results:
+        print(f"{'PASS' if r.ok else 'FAIL'} {r.name}: {sum(v.status == 'pass' for v in r.verdicts)} passed, "
+              f"{len(r.failures)} failed, {sum(v.status == 'skip' for v in r.verdicts)} skipped"
+              + (f" (error: {r.error})" if r.error else ""))
+        for v in r.failures:
+            print(f"    {v.name}: {v.detail}")
+    good = sum(r.ok for r in results)
+    print(f"{good}/{len(reg.scenarios)} scenarios pass; {paths['junit']}, {paths['markdown']}, {paths['html']}")
+    return 0 if good == len(reg.scenarios) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pyhil", description="PHSB VCU rig and tools")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -119,6 +150,16 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--bus", help="sim (default: the scenario's), or a python-can INTERFACE:CHANNEL")
     f.add_argument("--out", type=Path, default=Path("results/faults"))
     f.add_argument("--verbose", action="store_true", help="every check, also of passing scenarios")
+    g = sub.add_parser("regress", help="a scenario suite with pass criteria and baselines: JUnit XML, Markdown "
+                       "and HTML reports; exit 0 only if everything passes")
+    g.add_argument("suite", type=Path, help="a folder of scenario .toml files (or one file)")
+    g.add_argument("--bus", help="override every scenario's bus: ideal, sim, or a python-can INTERFACE:CHANNEL "
+                   "(socketcan:vcan0: the controller program, one scenario at a time)")
+    g.add_argument("--out", type=Path, help="output folder (default results/regress/SUITE)")
+    g.add_argument("--update-baseline", action="store_true",
+                   help="write each scenario's baseline (SUITE/baselines/) instead of comparing with it")
+    g.add_argument("--workers", type=int, help="parallel in-process runs (default: the number of cores)")
+    g.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a local cluster)")
     b = sub.add_parser("busload", help="worst-case periodic bus load of a DBC")
     b.add_argument("--dbc", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -127,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_run(args)
         if args.cmd == "faults":
             return cmd_faults(args)
+        if args.cmd == "regress":
+            return cmd_regress(args)
         if args.cmd == "compare":
             from .compare import compare, print_table
 

@@ -29,7 +29,6 @@ import argparse
 import contextlib
 import hashlib
 import json
-import logging
 import os
 import random
 import re
@@ -46,6 +45,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from pyhil.cmutate import OPERATORS, CSyntaxError, Mutant, find_mutants
+from pyhil.parallel import ParallelError, run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "tools" / "mutation.toml"
@@ -346,32 +346,12 @@ def sample(planned: list[Planned], n: int | None, seed: int) -> list[Planned]:
 
 def sweep(jobs: Sequence[Job], scheduler: str | None, workers: int,
           on_result: Callable[[Result], None]) -> list[Result]:
-    """Run the jobs as Dask tasks; results in completion order (partial on Ctrl-C)."""
+    """Run the jobs as Dask tasks (pyhil.parallel); results in completion order (partial
+    on Ctrl-C)."""
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError as e:
-        raise MutationError("dask.distributed is not installed: .venv/bin/pip install -e '.[mutation]' "
-                            "(tools/setup.sh installs it)") from e
-    results: list[Result] = []
-    with contextlib.ExitStack() as stack:
-        if scheduler:
-            client = stack.enter_context(Client(scheduler))
-        else:
-            cluster = stack.enter_context(LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=logging.ERROR))
-            client = stack.enter_context(Client(cluster))
-        futures = client.map(run_mutant, list(jobs), key=[f"mutant-{k}" for k in range(len(jobs))],
-                             pure=False, retries=0)
-        try:
-            for fut in as_completed(futures):
-                r = fut.result()
-                results.append(r)
-                on_result(r)
-        except KeyboardInterrupt:
-            client.cancel(futures)
-            print("\nmutation: interrupted, reporting the mutants done so far", file=sys.stderr)
-    return results
+        return run_jobs(run_mutant, jobs, workers, scheduler, on_result, name="mutant")
+    except ParallelError as e:
+        raise MutationError(str(e)) from e
 
 
 @dataclass

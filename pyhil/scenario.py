@@ -23,6 +23,8 @@
     kind = "silence"
     target = "TMC"
     start_s = 20
+    [expect]                 # optional: pass criteria for `pyhil regress` (pyhil/regress/expect.py)
+    soc_final_pct = [40, 45]
 """
 
 from __future__ import annotations
@@ -30,12 +32,15 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .cycles import Cycle, load_cycle
 from .dbc import DbcError, load_dbc
 from .faultspec import FaultSpec, FaultSpecError, parse_faults
 from .maps import DataFileError
+
+if TYPE_CHECKING:
+    from .regress.expect import Expect
 
 UNLADEN_KG = 10300.0
 BUS_MODES = ("ideal", "sim")
@@ -60,6 +65,7 @@ class Scenario:
     source: Path | None = None
     faults: tuple[FaultSpec, ...] = ()
     driver_releases: tuple[tuple[float, float], ...] = ()  # (from, to) s: accelerator released
+    expect: Expect | None = None  # the [expect] table, parsed (None: the defaults)
 
     def accelerator_released(self, t: float) -> bool:
         return any(a <= t < b for a, b in self.driver_releases)
@@ -85,10 +91,10 @@ def _check_fields(path: Path, doc: dict[str, Any]) -> None:
             if not isinstance(value, str):
                 raise ScenarioError(f"{path}: field '{key}' must be a string")
             continue
-        if key == "fault":
-            continue  # checked by pyhil.faultspec once the cycle is known
+        if key in ("fault", "expect"):
+            continue  # checked by pyhil.faultspec once the cycle is known, and pyhil.regress.expect
         if key not in SCHEMA:
-            raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)}, fault)")
+            raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)}, fault, expect)")
         if not isinstance(value, dict):
             raise ScenarioError(f"{path}: '{key}' must be a [section]")
         for field, v in value.items():
@@ -145,6 +151,9 @@ def load_scenario(path: Path | str) -> Scenario:
             faults = parse_faults(doc["fault"], load_dbc(), cycle.duration_s)
         except (FaultSpecError, DbcError) as exc:
             raise ScenarioError(f"{path}: {exc}") from None
+    from .regress.expect import parse_expect  # here: pyhil.regress imports this module
+
+    expect = parse_expect(str(path), doc.get("expect"), BUS_MODES)
     return Scenario(
         name=doc.get("name", path.stem),
         description=doc.get("description", ""),
@@ -158,6 +167,7 @@ def load_scenario(path: Path | str) -> Scenario:
         source=path,
         faults=faults,
         driver_releases=releases,
+        expect=expect,
     )
 
 

@@ -1,0 +1,47 @@
+"""JUnit XML for CI systems (Jenkins, GitLab, GitHub): one test suite per scenario, one
+test case per criterion; a failed criterion is a <failure>, a criterion that does not
+apply (bus load on the ideal bus) is <skipped>, a scenario that could not run an <error>."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+from .results import ScenarioResult
+
+
+def write_junit(path: Path, suite_name: str, results: Sequence[ScenarioResult]) -> None:
+    root = ET.Element("testsuites", name=suite_name)
+    totals = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    for r in results:
+        ts = ET.SubElement(root, "testsuite", name=f"{suite_name}.{r.name}", timestamp=r.started,
+                           time=f"{r.wall_s:.3f}")
+        counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+        props = ET.SubElement(ts, "properties")
+        for k, v in (("scenario_file", str(r.path)), ("bus", r.bus), ("out_dir", str(r.out_dir))):
+            ET.SubElement(props, "property", name=k, value=v)
+        if r.error is not None:
+            case = ET.SubElement(ts, "testcase", classname=f"{suite_name}.{r.name}", name="run", time="0")
+            ET.SubElement(case, "error", message=r.error).text = r.error
+            counts["tests"] += 1
+            counts["errors"] += 1
+        for v in r.verdicts:
+            case = ET.SubElement(ts, "testcase", classname=f"{suite_name}.{r.name}", name=v.name, time="0")
+            counts["tests"] += 1
+            if v.status == "fail":
+                ET.SubElement(case, "failure", message=v.detail, type="criterion").text = v.detail
+                counts["failures"] += 1
+            elif v.status == "skip":
+                ET.SubElement(case, "skipped", message=v.detail)
+                counts["skipped"] += 1
+            else:
+                ET.SubElement(case, "system-out").text = v.detail
+        for k, n in counts.items():
+            ts.set(k, str(n))
+            totals[k] += n
+    for k, n in totals.items():
+        root.set(k, str(n))
+    ET.indent(root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
