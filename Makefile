@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz fuzz-long test test-long bench demo paper mutation clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz fuzz-long regress regress-baseline test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -107,7 +107,13 @@ fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M execution
 	@FUZZ_OUT=build/fuzz-long FUZZ_RUNS=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  nice -n 19 firmware/fuzz/run.sh
 
-test: build cross mcu-test check-gen lint coverage sanitize ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), short fuzz, HIL on vcan
+regress: build ## the in-process regression suite (scenarios/regression, sim bus, parallel): JUnit, Markdown, HTML in results/regress
+	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression
+
+regress-baseline: build ## record the baselines of scenarios/regression after an intended behaviour change (review the diff)
+	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression --update-baseline
+
+test: build cross mcu-test check-gen lint coverage sanitize regress ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), the in-process regression suite, short fuzz, HIL on vcan
 	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS= FUZZ_TARGETS="$(FUZZ_TARGETS_CI)"
 	@tools/hil.sh
 

@@ -47,8 +47,13 @@ class Layer:
         return acc
 
     def tx(self, **prop: int) -> RawOutputs:
+        """The layer on a proposal. Every rule repairs what it is about by itself: the
+        final check's fallback (all torque off) must never be what makes the command
+        safe in these cases, so its hit count may not move."""
+        before = self.hits()["fallback"]
         o = RawOutputs(**prop)
         LIB.vcu_safety_tx(self.state, C.byref(CAL), C.byref(self.inp), C.byref(o))
+        assert self.hits()["fallback"] == before, "the final check had to step in"
         return o
 
     def hits(self) -> dict[str, int]:
@@ -375,6 +380,10 @@ def test_the_apu_isg_absorbs_what_the_engine_gives():
     s.rx(eng_spd_rpm=0)
     o = s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=400)
     assert (o.eng_trq_dNm, o.isg_trq_dNm, o.eng_on) == (0, 400, 1), "cranking"
+    for isg in (0, 300):  # an ISG that absorbs nothing leaves the engine nothing to give
+        s.rx(eng_spd_rpm=1800)
+        o = s.tx(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=900, isg_trq_dNm=isg)
+        assert (o.eng_trq_dNm, o.isg_trq_dNm) == (0, isg), isg
 
 
 @pytest.mark.parametrize("lost", [Src.ENG, Src.ISG])
@@ -384,6 +393,9 @@ def test_engine_side_lost_means_engine_and_isg_off(lost):
     o = s.tx(tm_trq_dNm=300, **APU)
     assert (o.eng_trq_dNm, o.isg_trq_dNm, o.eng_on, o.eng_spd_req_rpm, o.clutch_closed) == (0, 0, 0, 0, 0)
     assert o.tm_trq_dNm == 300, "electric drive goes on"
+    s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~lost)  # a cranking (motoring) ISG is stopped too
+    o = s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=400)
+    assert (o.isg_trq_dNm, o.eng_on) == (0, 0)
 
 
 def test_engine_off_requests_no_speed():
@@ -678,3 +690,34 @@ def test_friction_credits_only_the_regeneration_delivered():
         # the engine side lost opens the clutch (R4): only the drive motor's regeneration counts
         assert bool(o.clutch_closed) == (not lost)
         assert o.brk_fric_daNm == (demand - credited) * 533 // 10000, (act, lost)
+
+
+def test_a_second_torque_fault_needs_its_own_press_and_release():
+    """The press that clears a latched fault must come after that fault: one seen in an
+    earlier episode does not count (mutant: the pressed mark not reset once the fault
+    has cleared)."""
+    n = CAL.trq_mon_steps
+    s = released_layer()
+
+    def episode() -> None:
+        for _ in range(n):  # the drive motor reports torque it was never asked for
+            s.rx(tm_trq_act_dNm=3000)
+            s.tx()
+        assert s.tx().fault_flags & Fault.TORQUE_MON
+
+    episode()
+    s.rx(acc_pedal_pml=300)  # the driver's press, then the release: cleared
+    s.tx()
+    for _ in range(n):
+        s.rx(acc_pedal_pml=0)
+        o = s.tx()
+    assert o.fault_flags & Fault.TORQUE_MON == 0
+    episode()  # again, with the accelerator released all along
+    for _ in range(3 * n):
+        s.rx(acc_pedal_pml=0)
+        o = s.tx()
+    assert o.fault_flags & Fault.TORQUE_MON, "no press since this fault: still latched"
+    s.rx(acc_pedal_pml=300)
+    s.tx()
+    s.rx(acc_pedal_pml=0)
+    assert s.tx().fault_flags & Fault.TORQUE_MON == 0
