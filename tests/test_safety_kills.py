@@ -460,6 +460,8 @@ def test_lost_machine_limits_allow_no_torque_either_way():
     s.rx(eng_spd_rpm=1800, valid=SRC_ALL & ~Src.ISG_LIM)
     o = s.tx(**APU)
     assert (o.isg_trq_dNm, o.eng_trq_dNm) == (0, 0), "no ISG torque without ISG_Limits (and the engine follows)"
+    s.rx(eng_spd_rpm=0, valid=SRC_ALL & ~Src.ISG_LIM)  # nor motoring: no cranking on stale limits
+    assert s.tx(eng_on=1, eng_spd_req_rpm=1000, isg_trq_dNm=400).isg_trq_dNm == 0
 
 
 def test_machine_torques_are_clamped_at_exactly_the_reported_limits():
@@ -721,3 +723,28 @@ def test_a_second_torque_fault_needs_its_own_press_and_release():
     s.tx()
     s.rx(acc_pedal_pml=0)
     assert s.tx().fault_flags & Fault.TORQUE_MON == 0
+
+
+def test_closing_the_clutch_needs_the_engine_minimum_not_the_hold_speed():
+    """Closing needs eng_spd_min_rpm; only a clutch already closed may stay down to
+    clutch_hold_min_rpm (mutant: the hold speed used for closing too)."""
+    assert CAL.clutch_hold_min_rpm < CAL.eng_spd_min_rpm
+    n = CAL.eng_spd_min_rpm - 1
+    s = released_layer(tm_spd_rpm=n, eng_spd_rpm=n)
+    s.rx(tm_spd_rpm=n, eng_spd_rpm=n)
+    assert s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=n).clutch_closed == 0
+    m = CAL.eng_spd_min_rpm
+    s.rx(tm_spd_rpm=m, eng_spd_rpm=m)
+    assert s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=m).clutch_closed == 1
+    s.rx(tm_spd_rpm=n, eng_spd_rpm=n)  # closed: held down to the hold speed
+    assert s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=n).clutch_closed == 1
+
+
+def test_braking_with_the_clutch_closed_takes_a_motoring_isg_off():
+    """R1 clutched: a motoring ISG drives the wheels through the clutch, so it goes to 0
+    (mutant: only the drive motor and the engine limited)."""
+    s = released_layer(tm_spd_rpm=1500, eng_spd_rpm=1500)
+    s.step({"tm_spd_rpm": 1500, "eng_spd_rpm": 1500}, {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": 1500})
+    s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=400)
+    o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, isg_trq_dNm=500)
+    assert o.clutch_closed == 1 and o.isg_trq_dNm == 0 and o.eng_trq_dNm == 0
