@@ -56,7 +56,7 @@ option(VCU_COVERAGE "instrument libvcu.so for gcov (make coverage)" OFF)
 option(VCU_SANITIZE "build libvcu.so with AddressSanitizer and UBSan (make sanitize)" OFF)
 
 if(NOT CMAKE_CROSSCOMPILING)
-  # Shared library for the Python binding (pyhil.binding) and the tests. It alone also
+  # Shared library for the Python binding (pyhil.controller) and the tests. It alone also
   # holds the test-only accessors (vcu_c/test, vcu_test_* symbols): never the static
   # core, the ports or the MCU image (tests/test_core_branches.py checks the symbols).
   add_library(vcu SHARED ${VCU_CORE_SOURCES} vcu_c/test/vcu_test_api.c)

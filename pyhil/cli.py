@@ -6,11 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from .binding import BindingError
-from .canrig import CanRigError
-from .dbc import DbcError
-from .maps import DataFileError
-from .scenario import BUS_MODES, ScenarioError
+from pyhil.can.dbc import DbcError
+from pyhil.can.transport import CanRigError
+from pyhil.controller import BindingError
+from pyhil.plant.maps import DataFileError
+from pyhil.rig.scenario import BUS_MODES, ScenarioError
 
 USER_ERRORS = (BindingError, CanRigError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
 
@@ -20,16 +20,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .report import write_report
-    from .runner import Loop
-    from .scenario import load_scenario
+    from pyhil.report.run import write_report
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     if args.trace_hz:
         sc = replace(sc, trace_hz=args.trace_hz)
     bus = args.bus or sc.bus
     if bus not in BUS_MODES:
-        from .canrig import parse_bus
+        from pyhil.can.transport import parse_bus
 
         parse_bus(bus)
     loop = Loop(sc, bus, attach=args.attach)
@@ -47,11 +47,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     bar.close()
     s = result.summary
     if s.get("fault_verdicts") is not None:
-        from .faultreport import verdict_lines
+        from pyhil.report.faults import verdict_lines
 
         print("\n".join(verdict_lines(s)))
     elif s["safety_violations"]:
-        from .faultreport import safety_line
+        from pyhil.report.faults import safety_line
 
         print(safety_line(s))
     if not s["complete"]:
@@ -66,9 +66,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_faults(args: argparse.Namespace) -> int:
     """Run fault scenarios; one line each, the checks of those that fail; exit 1 if any does."""
-    from .faultreport import verdict_lines
-    from .runner import Loop
-    from .scenario import load_scenario
+    from pyhil.report.faults import verdict_lines
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     paths = []
     for p in args.paths:
@@ -128,16 +128,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "faults":
             return cmd_faults(args)
         if args.cmd == "compare":
-            from .compare import compare, print_table
+            from pyhil.report.compare import compare, print_table
 
             print_table(compare(args.dir_a, args.dir_b, args.samples, args.seed), str(args.dir_a), str(args.dir_b))
             return 0
         if args.cmd == "demo":
-            from .demo import run
+            from pyhil.tools.demo import run
 
             return run(args.record, args.outputs)
         if args.cmd == "busload":
-            from .busload import print_report
+            from pyhil.can.busload import print_report
 
             return print_report(args.dbc)
     except USER_ERRORS as exc:

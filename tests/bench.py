@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-from pyhil.binding import Vcu
-from pyhil.frames import FrameCodec
-from pyhil.params import Vehicle
+from pyhil.can.codec import FrameCodec
+from pyhil.controller import Vcu
+from pyhil.plant.params import Vehicle
 
 VEH = Vehicle()
 

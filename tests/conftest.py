@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
-from pyhil import maps
-from pyhil.binding import Inputs, Vcu, load_library
-from pyhil.params import Params
+from pyhil.controller import Inputs, Vcu, load_library
+from pyhil.design import optimal_area
+from pyhil.plant import maps
+from pyhil.plant.params import Params
 
 settings.register_profile("ci", max_examples=300, stateful_step_count=60, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
@@ -34,7 +35,7 @@ class Area:
         p = Params()
         self.params = p
         self.engine = maps.load_engine(p)
-        self.area = maps.optimal_area(self.engine, p)
+        self.area = optimal_area(self.engine, p)
         self.tm = maps.load_motor("tm", p)
         self.isg = maps.load_motor("isg", p)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.binding import VCU_ERR_CALIB, Vcu
+from pyhil.controller import VCU_ERR_CALIB, Vcu
 
 DOC = (Path(__file__).resolve().parent.parent / "docs/calibration.md").read_text()
 

@@ -12,11 +12,11 @@ import can
 import cantools
 import pytest
 
-from pyhil.canrig import VCU_PROGRAM, VirtualController, parse_bus
-from pyhil.cycles import Cycle
-from pyhil.hil import VOLATILE, garbage
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
+from pyhil.can.transport import VCU_PROGRAM, VirtualController, parse_bus
+from pyhil.rig.cycles import Cycle
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
+from pyhil.tools.hil import VOLATILE, garbage
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -43,7 +43,7 @@ def test_virtual_bus_agrees_with_sim_and_logs_frames(tmp_path, sim_run, lib):
     assert res.summary["mode_switches"], "the regression crosses an energy-mode switch"
     b = res.bus_stats
     assert b["frames_per_s_avg"] == pytest.approx(1020, abs=1), "13 messages plus RIG_Sync"
-    db = cantools.database.load_file(str(ROOT / "dbc" / "phsb.dbc"))
+    db = cantools.database.load_file(str(ROOT / "pyhil" / "can" / "phsb.dbc"))
     for log in ("frames.log", "frames.blf"):
         msgs = list(can.LogReader(str(tmp_path / log)))
         assert len(msgs) == b["frames"]

@@ -8,8 +8,8 @@ import hypothesis.strategies as st
 import pytest
 from hypothesis import given
 
+from pyhil.can.dbc import load_dbc
 from pyhil.codegen.dbc_c import c_type, raw_limits
-from pyhil.dbc import load_dbc
 
 DB = load_dbc()
 CTYPES = {"uint8_t": C.c_uint8, "uint16_t": C.c_uint16, "uint32_t": C.c_uint32,

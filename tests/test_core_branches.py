@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 from bench import VEH, Bench
 
-from pyhil.binding import (
+from pyhil.can.codec import FrameCodec
+from pyhil.can.dbc import is_e2e, load_dbc
+from pyhil.controller import (
     SAFETY_RULES,
     SRC_ALL,
     VCU_ERR_ARG,
@@ -43,8 +45,6 @@ from pyhil.binding import (
     WorkMode,
     load_library,
 )
-from pyhil.dbc import is_e2e, load_dbc
-from pyhil.frames import FrameCodec
 
 ROOT = Path(__file__).resolve().parent.parent
 LIB = load_library()

@@ -7,8 +7,8 @@ import warnings
 
 import cantools
 
-from pyhil.busload import frame_bits, periodic_load, worst_case_bits
-from pyhil.dbc import DEFAULT_DBC, is_e2e, load_dbc
+from pyhil.can.busload import frame_bits, periodic_load, worst_case_bits
+from pyhil.can.dbc import DEFAULT_DBC, is_e2e, load_dbc
 
 
 def test_loads_without_warnings(caplog):
@@ -62,7 +62,7 @@ def test_vectorised_frame_bits_equal_the_scalar_count():
 
     import numpy as np
 
-    from pyhil.busstats import frame_bits_batch
+    from pyhil.can.busstats import frame_bits_batch
 
     rng = random.Random(7)
     rows = [(rng.randrange(0x800), bytes(rng.choice([0, 0xFF, rng.randrange(256)]) for _ in range(rng.randrange(9))))

@@ -6,7 +6,7 @@ import csv
 import subprocess
 from pathlib import Path
 
-from pyhil.demo import run
+from pyhil.tools.demo import run
 
 REPLAY = Path(__file__).resolve().parent.parent / "build" / "host" / "vcu_replay"
 

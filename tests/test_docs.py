@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pyhil.binding import calib_field_names
+from pyhil.controller import calib_field_names
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -7,7 +7,7 @@ import ctypes as C
 import hypothesis.strategies as st
 from hypothesis import given
 
-from pyhil.e2e import crc8_j1850, frame_checksum, seal
+from pyhil.can.e2e import crc8_j1850, frame_checksum, seal
 
 
 def test_crc8_check_value():

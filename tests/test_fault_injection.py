@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.dbc import load_dbc
-from pyhil.e2e import frame_checksum
-from pyhil.faultinject import (
+from pyhil.can.codec import FrameCodec
+from pyhil.can.dbc import load_dbc
+from pyhil.can.e2e import frame_checksum
+from pyhil.rig.faultinject import (
     CONTROLLER_DOWN,
     CONTROLLER_RESET,
     CONTROLLER_UP,
@@ -20,9 +21,8 @@ from pyhil.faultinject import (
     RIG_UP,
     FaultInjector,
 )
-from pyhil.faultspec import parse_fault
-from pyhil.frames import FrameCodec
-from pyhil.scenario import ScenarioError, load_scenario
+from pyhil.rig.faultspec import parse_fault
+from pyhil.rig.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 DB = load_dbc()
@@ -100,7 +100,7 @@ def test_cli_refuses_a_bad_fault_table_in_one_line(tmp_path):
 
 
 def test_faults_need_a_bus(tmp_path):
-    from pyhil.runner import Loop
+    from pyhil.rig.runner import Loop
 
     with pytest.raises(ValueError, match="run it on a bus"):
         Loop(load_scenario(ROOT / "scenarios" / "faults" / "crc.toml"), "ideal")
@@ -243,7 +243,7 @@ def test_controller_and_rig_events():
 
 
 def test_every_kind_field_and_rule_documented():
-    from pyhil.faultspec import EXPECT, KINDS
+    from pyhil.rig.faultspec import EXPECT, KINDS
 
     doc = (ROOT / "docs" / "faults.md").read_text()
     section = doc[doc.index("## Fault injection from scenarios"):]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((ROOT / "scenarios" / "faults").glob("*.toml"))
@@ -59,7 +59,7 @@ def test_fault_recovers(path, run):
 
 
 def test_every_kind_has_a_scenario():
-    from pyhil.faultspec import KINDS
+    from pyhil.rig.faultspec import KINDS
 
     kinds = {f.kind for p in SCENARIOS for f in load_scenario(p).faults}
     assert kinds == set(KINDS)
@@ -93,7 +93,7 @@ def test_fault_scenario_over_virtual_bus(name, run):
 
 def test_hil_fault_check_on_the_virtual_bus(tmp_path):
     """`make hil`'s fault check (the vcu process restarted), here with the virtual node."""
-    from pyhil.hil import check_faults
+    from pyhil.tools.hil import check_faults
 
     c = check_faults("virtual:hil_faults", tmp_path)
     assert c["pass"], c

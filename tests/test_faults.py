@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from bench import VEH, Bench
 
-from pyhil.binding import EnergyMode, Fault, Vcu, WorkMode
+from pyhil.controller import EnergyMode, Fault, Vcu, WorkMode
 
 
 @pytest.fixture
@@ -203,7 +203,7 @@ def test_wheel_speed_out_of_range_uses_motor_speed(bench):
 
 def test_frame_level_runs_the_same_rules_as_signal_level(lib):
     """The frame API's commands equal vcu_step's on the decoded (quantised) inputs."""
-    from pyhil.binding import Inputs
+    from pyhil.controller import Inputs
 
     b = Bench(lib, soc=45.0, v=0.0, acc=0.0)
     ref = Vcu(lib)

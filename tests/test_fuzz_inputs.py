@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.dbc import load_dbc
-from pyhil.simbus import RIG_MESSAGES
+from pyhil.can.dbc import load_dbc
+from pyhil.rig.nodes import RIG_MESSAGES
 
 ROOT = Path(__file__).resolve().parent.parent
 FUZZ = ROOT / "firmware" / "fuzz"

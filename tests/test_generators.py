@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from pyhil.can.dbc import DEFAULT_DBC, DbcError, load_dbc
 from pyhil.codegen import dbc_c, tables
-from pyhil.dbc import DEFAULT_DBC, DbcError, load_dbc
-from pyhil.maps import DATA_DIR
+from pyhil.plant.maps import DATA_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 

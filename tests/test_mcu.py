@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pyhil import golden
+from pyhil.tools import golden
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECK = ROOT / "firmware" / "tools" / "check_core.py"

@@ -13,10 +13,10 @@ from dataclasses import replace
 import pytest
 from conftest import settle
 
-from pyhil.binding import EnergyMode as EM
-from pyhil.binding import Inputs, Vcu
-from pyhil.binding import SeriesSub as SS
-from pyhil.binding import WorkMode as WM
+from pyhil.controller import EnergyMode as EM
+from pyhil.controller import Inputs, Vcu
+from pyhil.controller import SeriesSub as SS
+from pyhil.controller import WorkMode as WM
 
 RPM_PER_KMH = 30.47  # VCU_MAP_RPM_PER_KMH_X1000 / 1000
 
@@ -216,7 +216,7 @@ def test_series_charge_limited_by_the_bms(vcu, area):
 def test_cs_with_the_engine_lost_drives_electric(vcu, area):
     """CS at low speed with the engine's frame lost: no series mode, the drive motor
     alone (vcu_split.c #215, #218, #222)."""
-    from pyhil.binding import SRC_ALL, Src
+    from pyhil.controller import SRC_ALL, Src
 
     v = 25.0
     cs_at(vcu, 29.5, v)
@@ -289,7 +289,7 @@ def test_cs_charge_torque_is_the_charge_power(vcu, area):
 
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
-INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in dbc/phsb.dbc
+INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
 
 
 def feed(vcu: Vcu, codec, t_ms: int, soc: float = 50.0, v: float = 0.0, acc: float = 0.0,
@@ -324,7 +324,7 @@ def feed(vcu: Vcu, codec, t_ms: int, soc: float = 50.0, v: float = 0.0, acc: flo
 
 @pytest.fixture
 def codec():
-    from pyhil.frames import FrameCodec
+    from pyhil.can.codec import FrameCodec
 
     return FrameCodec()
 
@@ -334,7 +334,7 @@ def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
     commands with a valid checksum and an alive counter stepping by one, the status frame
     unsealed, every 100 ms exactly (vcu_can.c #139, #145-#153, #163-#170, #183, #184;
     vcu_e2e.c #20-#29). Clutch open and closed, engine off and on."""
-    from pyhil.e2e import frame_checksum
+    from pyhil.can.e2e import frame_checksum
 
     vcu = Vcu(lib)
     counters: dict[int, list[int]] = {256: [], 257: []}

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.cmutate import OPERATORS, Mutant, find_mutants, tokenize
-from pyhil.mutation import (
+from pyhil.tools.cmutate import OPERATORS, Mutant, find_mutants, tokenize
+from pyhil.tools.mutation import (
     DEFAULT_CONFIG,
     CompileStep,
     Config,

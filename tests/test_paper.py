@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pyhil.compare import compare
-from pyhil.cycles import load_cycle
-from pyhil.report import read_trace
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
+from pyhil.report.compare import compare
+from pyhil.report.run import read_trace
+from pyhil.rig.cycles import load_cycle
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 

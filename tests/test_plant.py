@@ -6,12 +6,12 @@ import math
 
 import pytest
 
-from pyhil import maps
-from pyhil.params import G_MPS2, Params
+from pyhil.plant import maps
 from pyhil.plant.battery import Battery
 from pyhil.plant.driver import PiDriver
 from pyhil.plant.engine import Engine
 from pyhil.plant.machine import Machine
+from pyhil.plant.params import G_MPS2, Params
 from pyhil.plant.vehicle import Longitudinal
 
 P = Params()

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.canrig import CanRigError, CanTransport, ControllerLostError, VirtualController
-from pyhil.cycles import Cycle
-from pyhil.e2e import seal
-from pyhil.hil import VOLATILE
-from pyhil.nodes import AUXCMD_ID, PTCMD_ID, ActuatorNodes, CommandRx
-from pyhil.params import Params
+from pyhil.can.e2e import seal
+from pyhil.can.transport import CanRigError, CanTransport, ControllerLostError, VirtualController
+from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
+from pyhil.rig.actuators import AUXCMD_ID, PTCMD_ID, ActuatorNodes, CommandRx
+from pyhil.rig.cycles import Cycle
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
+from pyhil.tools.hil import VOLATILE
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT_MS = Params().rig.command_timeout_ms
@@ -155,7 +155,7 @@ class SlowController(VirtualController):
 
 def test_lockstep_waits_for_a_slow_controller(tmp_path, lib, monkeypatch):
     sim = Loop(scenario(8.0), "sim", lib=lib).run(tmp_path / "sim").summary
-    monkeypatch.setattr("pyhil.canrig.VirtualController", SlowController)
+    monkeypatch.setattr("pyhil.can.transport.VirtualController", SlowController)
     slow = Loop(scenario(8.0), "virtual:slow", lib=lib).run(tmp_path / "slow").summary
     assert slow["complete"]
     assert {k: (sim[k], slow.get(k)) for k in sim if k not in VOLATILE and sim[k] != slow.get(k)} == {}
@@ -168,7 +168,7 @@ class MuteController(VirtualController):
 
 
 def test_a_live_silent_controller_is_an_error_after_the_reply_timeout(tmp_path, monkeypatch):
-    monkeypatch.setattr("pyhil.canrig.VirtualController", MuteController)
+    monkeypatch.setattr("pyhil.can.transport.VirtualController", MuteController)
     t = CanTransport("virtual:mute", tmp_path, reply_timeout_s=0.3)
     try:
         with pytest.raises(CanRigError, match=r"no reply from the controller within 0\.3 s") as exc:

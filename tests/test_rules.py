@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from conftest import settle
 
-from pyhil import maps
-from pyhil.binding import EnergyMode as EM
-from pyhil.binding import Inputs
-from pyhil.binding import SeriesSub as SS
-from pyhil.binding import WorkMode as WM
+from pyhil.controller import EnergyMode as EM
+from pyhil.controller import Inputs
+from pyhil.controller import SeriesSub as SS
+from pyhil.controller import WorkMode as WM
+from pyhil.design import apu_line
 
 TOL_NM = 2.0  # fixed-point rounding of tables and torques
 ETA = 0.90  # the controller's electric-power estimate (calibration eta_elec_pct)
@@ -89,7 +89,7 @@ CASES = [
 
 
 def apu_torque(area, p_kw: float) -> float:
-    line = maps.apu_line(area.engine, area.isg, area.area, 20.0, 45.0)
+    line = apu_line(area.engine, area.isg, area.area, 20.0, 45.0)
     return float(np.interp(p_kw, line.power_kW, line.torque_Nm))
 
 

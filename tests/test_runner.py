@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.compare import compare
-from pyhil.cycles import Cycle, load_cycle
-from pyhil.report import write_report
-from pyhil.runner import TRACE_FIELDS, Loop
-from pyhil.scenario import load_scenario
+from pyhil.report.compare import compare
+from pyhil.report.run import write_report
+from pyhil.rig.cycles import Cycle, load_cycle
+from pyhil.rig.runner import TRACE_FIELDS, Loop
+from pyhil.rig.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_KEYS = {"distance_km", "fuel_L", "fuel_L_per_100km", "elec_kWh", "elec_kWh_per_100km", "soc_initial_pct",

@@ -9,7 +9,8 @@ import ctypes as C
 import pytest
 from bench import VEH, Bench
 
-from pyhil.binding import (
+from pyhil.can.codec import FrameCodec
+from pyhil.controller import (
     SAFETY_RULES,
     VCU_ERR_ARG,
     VCU_ERR_CALIB,
@@ -24,7 +25,6 @@ from pyhil.binding import (
     Vcu,
     WorkMode,
 )
-from pyhil.frames import FrameCodec
 
 BRK_MAX_NM = 6700.0  # brk_trq_max_Nm: shaft-equivalent brake torque at full pedal
 FINAL_DRIVE = 5.33

@@ -10,9 +10,9 @@ import hypothesis.strategies as st
 import numpy as np
 from hypothesis import given, settings
 
-from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
 from pyhil.codegen.tables import build_tables
-from pyhil.params import Params
+from pyhil.controller import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+from pyhil.plant.params import Params
 
 LIB = load_library()
 CAL = Vcu.default_calib(LIB)

@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from pyhil.binding import SAFETY_RULES, SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+from pyhil.controller import SAFETY_RULES, SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
 
 LIB = load_library()
 LIB.vcu_test_safety_hits.argtypes = [C.c_void_p, C.POINTER(C.c_uint32), C.c_uint32]

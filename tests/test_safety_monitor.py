@@ -7,9 +7,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from pyhil.dbc import load_dbc
-from pyhil.frames import FrameCodec
-from pyhil.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
+from pyhil.can.codec import FrameCodec
+from pyhil.can.dbc import load_dbc
+from pyhil.rig.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
 
 DB = load_dbc()
 LIM = SafetyLimits()
@@ -55,7 +55,7 @@ class Rig:
                 if name == "DRV_Pedal" and acc_raw is not None:
                     raw = bytearray(data)
                     raw[0], raw[1] = acc_raw & 0xFF, (raw[1] & 0xFC) | (acc_raw >> 8)
-                    from pyhil.e2e import seal
+                    from pyhil.can.e2e import seal
 
                     data = bytes(seal(fid, raw, raw[-2] >> 4))
                 block.append((fid, data))
@@ -192,8 +192,8 @@ def test_a_normal_drive_breaks_no_rule(tmp_path, lib):
     """One CCBC through EV, CD and CS (engine, APU, clutch, regeneration): nothing to find."""
     from pathlib import Path
 
-    from pyhil.runner import Loop
-    from pyhil.scenario import load_scenario
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "demo_short.toml")
     s = Loop(sc, "ideal", lib=lib).run(tmp_path).summary
@@ -203,8 +203,8 @@ def test_a_normal_drive_breaks_no_rule(tmp_path, lib):
 
 @pytest.mark.parametrize("window", WINDOWS)
 def test_normal_driving_on_the_bus_breaks_no_rule(tmp_path, lib, window):
-    from pyhil.runner import Loop
-    from pyhil.scenario import load_scenario
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     start, length, soc = WINDOWS[window]
     p = tmp_path / "w.toml"

@@ -8,7 +8,7 @@ import math
 
 from test_safety_kills import AUX_W, CAL, TOL_W, Layer, elec_w, released_layer
 
-from pyhil.binding import Fault, RawOutputs
+from pyhil.controller import Fault, RawOutputs
 
 
 def battery_w(o: RawOutputs, shaft_rpm: int, apu_rpm: int) -> float:
@@ -174,7 +174,7 @@ import ctypes as C  # noqa: E402
 
 from test_safety_kills import LIB  # noqa: E402
 
-from pyhil.binding import SRC_ALL, Src  # noqa: E402
+from pyhil.controller import SRC_ALL, Src  # noqa: E402
 
 BREAKS = {  # (inputs, command) breaking one rule, after a released, healthy step
     "R1 brake": ({"brk_pedal_pml": 300}, {"tm_trq_dNm": 100}),

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.binding import DEFAULT_LIB
+from pyhil.controller.binding import DEFAULT_LIB
 
 LIB = Path(os.environ.get("PYHIL_LIBVCU") or DEFAULT_LIB)
 EXPECTED = os.environ.get("PYHIL_EXPECT_SANITIZERS") == "1"
@@ -55,7 +55,7 @@ def run_child(code: str) -> subprocess.CompletedProcess:
 
 PRELUDE = """
 import ctypes as C
-from pyhil.binding import load_library
+from pyhil.controller import load_library
 lib = load_library()
 ctx = C.create_string_buffer(lib.vcu_sizeof_ctx())
 assert lib.vcu_init(ctx, None) == 0

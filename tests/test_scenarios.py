@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.cycles import load_cycle
-from pyhil.maps import DataFileError
-from pyhil.scenario import ScenarioError, load_scenario
+from pyhil.plant.maps import DataFileError
+from pyhil.rig.cycles import load_cycle
+from pyhil.rig.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))

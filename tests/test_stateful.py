@@ -13,7 +13,7 @@ from conftest import Area
 from hypothesis import note
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from pyhil.binding import SRC_ALL, EnergyMode, Fault, Inputs, Outputs, Src, Vcu, WorkMode, load_library
+from pyhil.controller import SRC_ALL, EnergyMode, Fault, Inputs, Outputs, Src, Vcu, WorkMode, load_library
 
 LIB = load_library()
 AREA = Area()

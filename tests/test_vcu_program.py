@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.e2e import frame_checksum
-from pyhil.frames import FrameCodec
+from pyhil.can.codec import FrameCodec
+from pyhil.can.e2e import frame_checksum
 
 ROOT = Path(__file__).resolve().parent.parent
 VCU = ROOT / "build" / "host" / "vcu"

@@ -21,11 +21,11 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from pyhil.binding import load_library
-from pyhil.dbc import load_dbc
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
-from pyhil.simbus import RIG_MESSAGES
+from pyhil.can.dbc import load_dbc
+from pyhil.controller import load_library
+from pyhil.rig.nodes import RIG_MESSAGES
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 # The harness's selectors 0..8 (fuzz_vcu.c rx_msg[]), in this order.

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from cantools.database.can import Database, Message, Signal
 
-from ..dbc import DEFAULT_DBC, DbcError, is_e2e, load_dbc
+from pyhil.can.dbc import DEFAULT_DBC, DbcError, is_e2e, load_dbc
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT_DIR = ROOT / "firmware" / "vcu_c" / "core" / "gen"
@@ -141,7 +141,7 @@ def generate(dbc_path: Path = DEFAULT_DBC) -> dict[Path, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .common import write_or_check
+    from pyhil.codegen.common import write_or_check
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dbc", type=Path, default=DEFAULT_DBC)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from ..maps import CellData
-from ..params import Pack
-from .interp import Lut1
+from pyhil.plant.interp import Lut1
+from pyhil.plant.maps import CellData
+from pyhil.plant.params import Pack
 
 
 class Battery:

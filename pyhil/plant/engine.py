@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from ..maps import EngineMap
-from ..params import Fuel
-from .interp import Lut1, Lut2
+from pyhil.plant.interp import Lut1, Lut2
+from pyhil.plant.maps import EngineMap
+from pyhil.plant.params import Fuel
 
 
 class Engine:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from ..maps import MotorMap
-from .interp import Lut1, Lut2
+from pyhil.plant.interp import Lut1, Lut2
+from pyhil.plant.maps import MotorMap
 
 
 class Machine:

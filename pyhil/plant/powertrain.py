@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import maps
-from ..params import Params
-from .battery import Battery
-from .engine import Engine
-from .machine import Machine
-from .vehicle import Longitudinal
+from pyhil.plant import maps
+from pyhil.plant.battery import Battery
+from pyhil.plant.engine import Engine
+from pyhil.plant.machine import Machine
+from pyhil.plant.params import Params
+from pyhil.plant.vehicle import Longitudinal
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..params import G_MPS2, Vehicle
+from pyhil.plant.params import G_MPS2, Vehicle
 
 
 class Longitudinal:

@@ -17,17 +17,24 @@ recorder (pyhil.faultcheck) keeps what their verdicts need.
 
 from __future__ import annotations
 
-from .binding import Vcu
-from .busstats import BusStats
-from .canrig import ControllerLostError
-from .dbc import load_dbc
-from .e2e import crc8_j1850
-from .faultcheck import IN_PROCESS, STATUS_FRAME, FaultRecorder, applied_zero
-from .faultinject import CONTROLLER_DOWN, CONTROLLER_RESET, CONTROLLER_UP, RIG_DOWN, RIG_UP, FaultInjector
-from .faultspec import FaultSpec
-from .nodes import AUXCMD_ID, PTCMD_ID, ActuatorNodes
-from .plant.powertrain import Commands, Plant
-from .safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
+from pyhil.can.busstats import BusStats
+from pyhil.can.dbc import load_dbc
+from pyhil.can.e2e import crc8_j1850
+from pyhil.can.transport import ControllerLostError
+from pyhil.controller import Vcu
+from pyhil.plant.powertrain import Commands, Plant
+from pyhil.rig.actuators import AUXCMD_ID, PTCMD_ID, ActuatorNodes
+from pyhil.rig.faultcheck import IN_PROCESS, STATUS_FRAME, FaultRecorder, applied_zero
+from pyhil.rig.faultinject import (
+    CONTROLLER_DOWN,
+    CONTROLLER_RESET,
+    CONTROLLER_UP,
+    RIG_DOWN,
+    RIG_UP,
+    FaultInjector,
+)
+from pyhil.rig.faultspec import FaultSpec
+from pyhil.rig.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
 
 RIG_MESSAGES = ("DRV_Pedal", "CHS_Speed", "TMC_Status", "TMC_Limits", "ISG_Status", "ISG_Limits",
                 "ECU_Status", "BMS_Status", "BMS_Limits")

@@ -11,82 +11,24 @@ import ctypes as C
 import os
 import struct
 from dataclasses import dataclass
-from enum import IntEnum
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from pyhil.controller.types import (
+    SAFETY_RULES,
+    SRC_ALL,
+    VCU_ERR_STATE,
+    VCU_OK,
+    EnergyMode,
+    SeriesSub,
+    WorkMode,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_LIB = ROOT / "build" / "host" / "libvcu.so"
 
 
 class BindingError(RuntimeError):
     """The controller library is missing or does not match this binding."""
-
-
-class EnergyMode(IntEnum):
-    EV = 0
-    CD = 1
-    CS = 2
-
-
-class WorkMode(IntEnum):
-    SAFE = 0
-    PURE_ELECTRIC = 1
-    REGEN_LOW = 2
-    SERIES = 3
-    REGEN_HIGH = 4
-    ENGINE_DIRECT = 5
-    ENGINE_DIRECT_CHARGE = 6
-    PARALLEL = 7
-    FRICTION_BRAKE = 8
-
-
-class SeriesSub(IntEnum):
-    NONE = 0
-    APU_DIRECT = 1
-    APU_CHARGE = 2
-    APU_PLUS_BATT = 3
-
-
-class Src(IntEnum):
-    PEDAL = 1 << 0
-    SPEED = 1 << 1
-    TM = 1 << 2
-    TM_LIM = 1 << 3
-    ISG = 1 << 4
-    ISG_LIM = 1 << 5
-    ENG = 1 << 6
-    BMS = 1 << 7
-    BMS_LIM = 1 << 8
-
-
-SRC_ALL = 0x1FF
-
-
-class Fault(IntEnum):
-    PEDAL_LOST = 1 << 0
-    SPEED_LOST = 1 << 1
-    TM_LOST = 1 << 2
-    TM_LIM_LOST = 1 << 3
-    ISG_LOST = 1 << 4
-    ISG_LIM_LOST = 1 << 5
-    ENG_LOST = 1 << 6
-    BMS_LOST = 1 << 7
-    BMS_LIM_LOST = 1 << 8
-    PEDAL_BOTH = 1 << 9
-    SOC_JUMP = 1 << 10
-    SPEED_IMPLAUSIBLE = 1 << 11
-    SIGNAL_RANGE = 1 << 12
-    TORQUE_MON = 1 << 13
-    ENG_SPEED_IMPLAUSIBLE = 1 << 14
-    SAFE_STOP = 1 << 15
-    ACC_RANGE = 1 << 16
-    DRIVER_RELEASE = 1 << 17
-    SAFETY_CLAMP = 1 << 18
-
-
-# Safety rules, in the order of vcu_t.safety.hits (firmware/vcu_c/core/vcu_safety.h).
-SAFETY_RULES = ("brake_priority", "friction", "direction", "engine_speed", "driver", "limits", "battery",
-                "rate", "fallback")
 
 
 class RawInputs(C.Structure):
@@ -341,8 +283,6 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     return lib
 
 
-# Error codes (firmware/vcu_c/core/vcu_calib.h).
-VCU_OK, VCU_ERR_ARG, VCU_ERR_CALIB, VCU_ERR_STATE, VCU_ERR_REJECTED = 0, -1, -2, -3, -4
 
 
 class Vcu:
@@ -478,20 +418,15 @@ def calib_field_names() -> list[str]:
 
 
 __all__ = [
-    "SAFETY_RULES",
-    "SRC_ALL",
     "BindingError",
-    "EnergyMode",
-    "Fault",
     "Inputs",
     "Outputs",
     "RawCalib",
+    "RawFrame",
     "RawInputs",
     "RawOutputs",
-    "SeriesSub",
-    "Src",
+    "RawRxStats",
     "Vcu",
-    "WorkMode",
     "calib_field_names",
     "load_library",
     "raw_fields",

@@ -13,9 +13,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .demo import run as run_demo
+from pyhil.tools.demo import run as run_demo
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "build"
 GOAL_INSTR_PER_STEP = 3000
 
@@ -48,9 +48,9 @@ def rig_wall_s(bus: str) -> float:
     """Wall seconds of one closed-loop CCBC, best of three (no report, no progress bar)."""
     from dataclasses import replace
 
-    from .cycles import load_cycle
-    from .runner import Loop
-    from .scenario import load_scenario
+    from pyhil.rig.cycles import load_cycle
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     sc = replace(load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml"), cycle=load_cycle("ccbc"))
     best = float("inf")
@@ -67,8 +67,8 @@ def hil_figures() -> None:
     import subprocess as sp
     from dataclasses import replace
 
-    from .runner import Loop
-    from .scenario import load_scenario
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     sc = load_scenario(ROOT / "scenarios" / "hil_regression.toml")
     has_vcan = sp.run(["ip", "link", "show", "vcan0"], capture_output=True).returncode == 0
@@ -105,7 +105,7 @@ def main() -> int:
               f"(goal >= {goal}x: {'ok' if speed >= goal else 'BELOW GOAL'})")
     hil_figures()
     try:
-        from . import golden
+        from pyhil.tools import golden
 
         d = BUILD / "golden"
         d.mkdir(parents=True, exist_ok=True)

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 from cantools.database.can import Database
 
-from .e2e import frame_checksum
+from pyhil.can.e2e import frame_checksum
 
 TOL_NM = 0.05  # commands come in 0.1 Nm steps: "zero" is zero
 CURVE_TOL = 0.01  # relative, and 1 Nm, on the torque curves (limits frame up to 20 ms old)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .busload import UNSTUFFED_TAIL_BITS
+from pyhil.can.busload import UNSTUFFED_TAIL_BITS
 
 # Stuffing as a finite-state machine over chunks of bits. State: the last bit and how
 # many equal bits end the stream so far (after stuffing), 0..9 as 5 * bit + (run - 1);

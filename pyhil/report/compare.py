@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import read_trace
+from pyhil.report.run import read_trace
 
 PAPER = {"max_err_mps": 0.1071, "min_err_mps": 0.0, "std_err_mps": 0.0316, "r": 0.98, "r2": 0.96}
 

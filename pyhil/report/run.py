@@ -12,9 +12,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .faultreport import markdown as fault_markdown
-from .maps import load_engine, optimal_area
-from .params import Params
+from pyhil.design import optimal_area
+from pyhil.plant.maps import load_engine
+from pyhil.plant.params import Params
+from pyhil.report.faults import markdown as fault_markdown
 
 MODE_LEVEL = {"EV": 1, "CS": 2, "CD": 3}  # the paper's Fig. 18 numbering
 # Summary entries with sections of their own rather than a table row.

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .cycles import Cycle, load_cycle
-from .dbc import DbcError, load_dbc
-from .faultspec import FaultSpec, FaultSpecError, parse_faults
-from .maps import DataFileError
+from pyhil.can.dbc import DbcError, load_dbc
+from pyhil.plant.maps import DataFileError
+from pyhil.rig.cycles import Cycle, load_cycle
+from pyhil.rig.faultspec import FaultSpec, FaultSpecError, parse_faults
 
 UNLADEN_KG = 10300.0
 BUS_MODES = ("ideal", "sim")

@@ -29,10 +29,10 @@ import math
 from array import array
 from dataclasses import dataclass
 
-from .faultinject import slot_of
-from .faultspec import FaultSpec
-from .plant.powertrain import Commands
-from .safety_monitor import TOL_NM, CommandSample
+from pyhil.plant.powertrain import Commands
+from pyhil.rig.faultinject import slot_of
+from pyhil.rig.faultspec import FaultSpec
+from pyhil.rig.safety_monitor import TOL_NM, CommandSample
 
 STEP_MS = 10
 TOLERATED_AFTER_MS = 200

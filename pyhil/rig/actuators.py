@@ -21,8 +21,8 @@ slot; at age >= timeout the nodes act on zero.
 
 from __future__ import annotations
 
-from .e2e import crc8_j1850
-from .plant.powertrain import Commands
+from pyhil.can.e2e import crc8_j1850
+from pyhil.plant.powertrain import Commands
 
 PTCMD_ID, AUXCMD_ID = 0x100, 0x101
 COMMAND_DLC = 8

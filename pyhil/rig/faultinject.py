@@ -21,8 +21,8 @@ from collections.abc import Iterable
 
 from cantools.database.can import Database
 
-from .e2e import seal
-from .faultspec import FaultSpec
+from pyhil.can.e2e import seal
+from pyhil.rig.faultspec import FaultSpec
 
 STEP_MS = 10
 Frame = tuple[int, bytes]

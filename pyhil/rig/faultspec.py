@@ -23,7 +23,7 @@ from typing import Any
 
 from cantools.database.can import Database, Message
 
-from .dbc import CHECKSUM, COUNTER
+from pyhil.can.dbc import CHECKSUM, COUNTER
 
 FLAG_BITS: dict[str, int] = {
     "PEDAL_LOST": 0, "SPEED_LOST": 1, "TM_LOST": 2, "TM_LIM_LOST": 3, "ISG_LOST": 4, "ISG_LIM_LOST": 5,

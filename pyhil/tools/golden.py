@@ -1,6 +1,6 @@
 """Golden vectors: the controller core on an emulated Cortex-M4 against the host build.
 
-`make mcu-test` runs `python -m pyhil.golden`:
+`make mcu-test` runs `python -m pyhil.tools.golden`:
 1. records the controller's inputs of a closed-loop CCBC (in-process rig, ideal bus),
 2. runs them through the host build (build/host/vcu_golden),
 3. runs them through the bare-metal image on QEMU's mps2-an386 (semihosting, -icount),
@@ -20,7 +20,7 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 HOST_RUNNER = ROOT / "build" / "host" / "vcu_golden"
 MCU_IMAGE = ROOT / "build" / "cortex-m4" / "vcu_golden_mcu.elf"
 IN_FMT = struct.Struct("<17H")
@@ -39,10 +39,10 @@ class GoldenError(RuntimeError):
 
 def record_inputs(path: Path, repetitions: int = 1) -> int:
     """Inputs of a closed-loop CCBC run (3x CCBC scenario, one repetition by default)."""
-    from .binding import RawInputs
-    from .cycles import load_cycle
-    from .runner import Loop
-    from .scenario import load_scenario
+    from pyhil.controller import RawInputs
+    from pyhil.rig.cycles import load_cycle
+    from pyhil.rig.runner import Loop
+    from pyhil.rig.scenario import load_scenario
 
     sc = load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml")
     sc = replace(sc, cycle=load_cycle("ccbc").repeated(repetitions))

@@ -7,7 +7,7 @@ from pathlib import Path
 import cantools
 from cantools.database.can import Database, Message
 
-DEFAULT_DBC = Path(__file__).resolve().parent.parent / "dbc" / "phsb.dbc"
+DEFAULT_DBC = Path(__file__).resolve().parent / "phsb.dbc"
 
 COUNTER = "alive_counter"
 CHECKSUM = "checksum"

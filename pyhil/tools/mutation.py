@@ -1,6 +1,6 @@
 """Mutation testing of the strategy and the safety code: `make mutation` (issue 8).
 
-    python -m pyhil.mutation [--files F ...] [--tests T ...] [--max N] [--list] [--out DIR]
+    python -m pyhil.tools.mutation [--files F ...] [--tests T ...] [--max N] [--list] [--out DIR]
 
 1. The unmutated core is built with CMake (firmware/CMakeLists.txt, target `vcu`, in
    build/mutation/baseline) with compile_commands.json, so every mutant is compiled with
@@ -45,9 +45,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from pyhil.cmutate import OPERATORS, CSyntaxError, Mutant, find_mutants
+from pyhil.tools.cmutate import OPERATORS, CSyntaxError, Mutant, find_mutants
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = ROOT / "tools" / "mutation.toml"
 DEFAULT_WORK = ROOT / "build" / "mutation"
 DEFAULT_OUT = ROOT / "results" / "mutation"
@@ -218,7 +218,7 @@ class TestRun:
 
 
 def pytest_argv(cfg: Config, python: str = sys.executable) -> tuple[str, ...]:
-    return (python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "pyhil.mutation_plugin",
+    return (python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "pyhil.tools.mutation_plugin",
             f"--hypothesis-profile={cfg.hypothesis_profile}", f"--hypothesis-seed={cfg.hypothesis_seed}",
             "--rootdir", str(cfg.root), *(str(t) for t in cfg.tests))
 
@@ -466,7 +466,7 @@ def _rel(p: Path, root: Path) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pyhil.mutation", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m pyhil.tools.mutation", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="default: tools/mutation.toml")
     ap.add_argument("--files", nargs="+", help="core sources to mutate (names in the core dir or paths)")
@@ -565,7 +565,7 @@ def _run(args: argparse.Namespace) -> int:
         tests=[_rel(t, ROOT) for t in cfg.tests], skipped=list(cfg.skipped), operators=list(operators),
         baseline_s=round(base.seconds, 2), timeout_s=round(timeout_s, 1), wall_s=round(wall, 1),
         workers=args.scheduler or f"{args.workers} local Dask workers",
-        command="python -m pyhil.mutation " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        command="python -m pyhil.tools.mutation " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
         sources={_rel(f, ROOT): _digest(texts[f]) for f in cfg.files},
     )
     write_reports(args.out, info, records)
@@ -598,7 +598,7 @@ def _digest(text: str) -> str:
 
 if __name__ == "__main__":
     # Run main from the importable module, not from __main__, so that the Dask workers
-    # unpickle run_mutant and its arguments by reference to pyhil.mutation.
-    from pyhil.mutation import main as _main
+    # unpickle run_mutant and its arguments by reference to pyhil.tools.mutation.
+    from pyhil.tools.mutation import main as _main
 
     raise SystemExit(_main())

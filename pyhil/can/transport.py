@@ -34,11 +34,11 @@ from pathlib import Path
 
 import can
 
-from .binding import Vcu
-from .busstats import BusStats
-from .dbc import load_dbc
+from pyhil.can.busstats import BusStats
+from pyhil.can.dbc import load_dbc
+from pyhil.controller import Vcu
 
-VCU_PROGRAM = Path(__file__).resolve().parent.parent / "build" / "host" / "vcu"
+VCU_PROGRAM = Path(__file__).resolve().parents[2] / "build" / "host" / "vcu"
 SYNC_ID = 0x050
 PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300
 VCU_IDS = {PTCMD_ID, AUXCMD_ID, STATUS_ID}

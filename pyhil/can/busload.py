@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .dbc import DEFAULT_DBC, load_dbc
+from pyhil.can.dbc import DEFAULT_DBC, load_dbc
 
 UNSTUFFED_TAIL_BITS = 13
 

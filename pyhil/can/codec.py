@@ -10,8 +10,8 @@ from pathlib import Path
 
 from cantools.database.can import Database
 
-from .dbc import CHECKSUM, COUNTER, DEFAULT_DBC, is_e2e, load_dbc
-from .e2e import seal
+from pyhil.can.dbc import CHECKSUM, COUNTER, DEFAULT_DBC, is_e2e, load_dbc
+from pyhil.can.e2e import seal
 
 
 class FrameCodec:

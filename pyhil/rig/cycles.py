@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .maps import DATA_DIR, DataFileError, read_csv_columns
+from pyhil.plant.maps import DATA_DIR, DataFileError, read_csv_columns
 
 NAMED = {
     "ccbc": "cycle_ccbc_china_city_bus_1hz.csv",

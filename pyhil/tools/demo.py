@@ -12,8 +12,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .binding import EnergyMode, Inputs, Outputs, SeriesSub, Vcu, WorkMode, raw_fields
-from .params import Vehicle
+from pyhil.controller import EnergyMode, Inputs, Outputs, SeriesSub, Vcu, WorkMode, raw_fields
+from pyhil.plant.params import Vehicle
 
 STEP_S = 0.01
 

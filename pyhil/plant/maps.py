@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import Params
+from pyhil.plant.params import Params
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
@@ -204,76 +204,3 @@ def load_cell(data_dir: Path = DATA_DIR) -> CellData:
         o["soc_fraction"], o["ocv_estimate_V"], r["soc_center"][ok],
         r["r_discharge_1s_median_ohm"][ok], r["r_charge_1s_median_ohm"][ok],
     )
-
-
-@dataclass(frozen=True)
-class OptimalArea:
-    """Engine optimal work area [Te_min(n), Te_max(n)] (paper section 4, Fig. 7)."""
-
-    speed_rpm: np.ndarray
-    te_min_Nm: np.ndarray  # the BSFC contour (230 g/kWh by default)
-    te_max_Nm: np.ndarray  # the optimal (minimum-BSFC) curve
-
-
-def optimal_area(engine: EngineMap, params: Params) -> OptimalArea:
-    """Derive both boundaries per map speed by fine linear interpolation along torque."""
-    contour = params.engine_area.bsfc_contour_g_per_kWh
-    band = params.engine_area.optimum_band_g_per_kWh
-    t_fine = np.linspace(engine.torque_Nm[0], engine.torque_Nm[-1], 2001)
-    te_min, te_max = [], []
-    for i, n in enumerate(engine.speed_rpm):
-        b = np.interp(t_fine, engine.torque_Nm, engine.bsfc_g_per_kWh[i])
-        t_cap = engine.full_load(n)
-        b = np.where(t_fine <= t_cap, b, np.inf)
-        below = np.nonzero(b <= contour)[0]
-        if below.size == 0:
-            raise DataFileError(f"engine map: no point at {n:g} rpm reaches {contour:g} g/kWh")
-        t_lo = t_fine[below[0]]
-        t_hi = t_fine[np.nonzero(b <= b.min() + band)[0][0]]
-        te_min.append(t_lo)
-        te_max.append(max(t_hi, t_lo))
-    return OptimalArea(engine.speed_rpm.copy(), np.asarray(te_min), np.asarray(te_max))
-
-
-@dataclass(frozen=True)
-class ApuLine:
-    """Series-mode operating line: for each APU electric power, the engine point of
-    least fuel inside the optimal area and within the ISG's torque."""
-
-    power_kW: np.ndarray  # electric power at the ISG terminals
-    speed_rpm: np.ndarray
-    torque_Nm: np.ndarray  # engine torque (= minus ISG torque)
-
-
-def isg_efficiency(isg: MotorMap, n_rpm: float, t_Nm: float) -> float:
-    n = min(max(abs(n_rpm), isg.speed_rpm[0]), isg.speed_rpm[-1])
-    t = min(max(abs(t_Nm), isg.torque_Nm[0]), isg.torque_Nm[-1])
-    i = int(np.argmin(np.abs(isg.speed_rpm - n)))
-    return float(np.interp(t, isg.torque_Nm, isg.efficiency[i]))
-
-
-def apu_line(
-    engine: EngineMap, isg: MotorMap, area: OptimalArea, p_min_kW: float, p_max_kW: float, points: int = 9
-) -> ApuLine:
-    speeds = np.arange(area.speed_rpm[0], area.speed_rpm[-1] + 1.0, 25.0)
-    p_out, n_out, t_out = [], [], []
-    for p_kw in np.linspace(p_min_kW, p_max_kW, points):
-        best: tuple[float, float, float] | None = None
-        for n in speeds:
-            w = n * math.pi / 30.0
-            lo = float(np.interp(n, area.speed_rpm, area.te_min_Nm))
-            hi = float(np.interp(n, area.speed_rpm, area.te_max_Nm))
-            # Iterate the electric/mechanical split once: efficiency depends on torque.
-            t = p_kw * 1e3 / w / 0.9
-            t = p_kw * 1e3 / w / isg_efficiency(isg, n, t)
-            if t < lo or t > hi or t > isg.max_torque(n):
-                continue
-            fuel = engine.bsfc(n, t) * t * w
-            if best is None or fuel < best[0]:
-                best = (fuel, n, t)
-        if best is None:
-            raise DataFileError(f"no APU operating point for {p_kw:.1f} kW inside the optimal area")
-        p_out.append(p_kw)
-        n_out.append(best[1])
-        t_out.append(best[2])
-    return ApuLine(np.asarray(p_out), np.asarray(n_out), np.asarray(t_out))

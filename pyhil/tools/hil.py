@@ -1,6 +1,6 @@
 """The HIL regression on a SocketCAN interface (`make hil` runs it, natively or in a VM).
 
-    python -m pyhil.hil --iface vcan0 --out results/hil
+    python -m pyhil.tools.hil --iface vcan0 --out results/hil
 
 Checks, each written to hil_checks.json and hil_report.md:
 1. lockstep: the scenario closed-loop against the controller program (build/host/vcu)
@@ -43,15 +43,15 @@ from pathlib import Path
 
 import can
 
-from .canrig import VCU_PROGRAM, CanRigError, ControllerLostError, open_bus, start_controller
-from .compare import compare
-from .e2e import frame_checksum
-from .faultspec import FLAG_BITS
-from .frames import FrameCodec
-from .runner import Loop
-from .scenario import load_scenario
+from pyhil.can.codec import FrameCodec
+from pyhil.can.e2e import frame_checksum
+from pyhil.can.transport import VCU_PROGRAM, CanRigError, ControllerLostError, open_bus, start_controller
+from pyhil.report.compare import compare
+from pyhil.rig.faultspec import FLAG_BITS
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENARIO = ROOT / "scenarios" / "hil_regression.toml"
 FAULT_SCENARIO = ROOT / "scenarios" / "faults" / "controller_restart.toml"
 # Fault verdicts read flags: in-process every task, over CAN from VCU_Status (100 ms).
@@ -516,7 +516,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     (args.out / "hil_checks.json").write_text(json.dumps(checks, indent=2) + "\n")
     try:
-        from .report import write_report as run_report
+        from pyhil.report.run import write_report as run_report
 
         run_report(args.out / "lockstep")
     except (OSError, ValueError) as exc:

@@ -27,16 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .binding import EnergyMode, RawInputs, Vcu, load_library
-from .canrig import CanRigError
-from .dbc import load_dbc
-from .maps import load_engine, optimal_area
-from .params import Params
-from .plant.driver import PiDriver
-from .plant.interp import Lut1
-from .plant.powertrain import Commands, Plant
-from .safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
-from .scenario import Scenario
+from pyhil.can.dbc import load_dbc
+from pyhil.can.transport import CanRigError
+from pyhil.controller import EnergyMode, RawInputs, Vcu, load_library
+from pyhil.design import optimal_area
+from pyhil.plant.driver import PiDriver
+from pyhil.plant.interp import Lut1
+from pyhil.plant.maps import load_engine
+from pyhil.plant.params import Params
+from pyhil.plant.powertrain import Commands, Plant
+from pyhil.rig.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
+from pyhil.rig.scenario import Scenario
 
 DT_S = 0.01
 TRACE_FIELDS = (
@@ -139,10 +140,10 @@ class Loop:
         transport = None
         monitor = view = None
         if self.bus != "ideal":
-            from .simbus import SimBus
+            from pyhil.rig.nodes import SimBus
 
             if self.bus != "sim":
-                from .canrig import CanTransport
+                from pyhil.can.transport import CanTransport
 
                 transport = CanTransport(self.bus, out_dir, attach=self.attach, inject=self.inject)
                 self.transport = transport

@@ -1,0 +1,58 @@
+"""The controller core (libvcu.so, built by `make build`) through ctypes: its types and
+the one conversion between physical units and its fixed-point signals."""
+
+from pyhil.controller.binding import (
+    BindingError,
+    Inputs,
+    Outputs,
+    RawCalib,
+    RawFrame,
+    RawInputs,
+    RawOutputs,
+    RawRxStats,
+    Vcu,
+    calib_field_names,
+    load_library,
+    raw_fields,
+)
+from pyhil.controller.types import (
+    SAFETY_RULES,
+    SRC_ALL,
+    VCU_ERR_ARG,
+    VCU_ERR_CALIB,
+    VCU_ERR_REJECTED,
+    VCU_ERR_STATE,
+    VCU_OK,
+    EnergyMode,
+    Fault,
+    SeriesSub,
+    Src,
+    WorkMode,
+)
+
+__all__ = [
+    "SAFETY_RULES",
+    "SRC_ALL",
+    "VCU_ERR_ARG",
+    "VCU_ERR_CALIB",
+    "VCU_ERR_REJECTED",
+    "VCU_ERR_STATE",
+    "VCU_OK",
+    "BindingError",
+    "EnergyMode",
+    "Fault",
+    "Inputs",
+    "Outputs",
+    "RawCalib",
+    "RawFrame",
+    "RawInputs",
+    "RawOutputs",
+    "RawRxStats",
+    "SeriesSub",
+    "Src",
+    "Vcu",
+    "WorkMode",
+    "calib_field_names",
+    "load_library",
+    "raw_fields",
+]
