@@ -17,7 +17,7 @@ help: ## list the targets
 setup: ## install system packages (apt) and the Python venv, once
 	@tools/setup.sh
 
-gen: setup ## regenerate the firmware codec (from dbc/) and tables (from pyhil/data/)
+gen: setup ## regenerate the firmware codec (from pyhil/can/phsb.dbc) and tables (from pyhil/plant/data/)
 	$(PY) -m pyhil.codegen.dbc_c
 	$(PY) -m pyhil.codegen.tables
 
@@ -44,7 +44,7 @@ cross: setup ## build the core for Cortex-M4 and M0+ (arm-none-eabi), print size
 
 mcu-test: build cross ## the core on an emulated Cortex-M4 (QEMU mps2-an386), bit for bit against the host
 	@command -v qemu-system-arm >/dev/null || { echo "mcu-test: qemu-system-arm missing: apt-get install qemu-system-arm" >&2; exit 1; }
-	$(PY) -m pyhil.tools.golden
+	$(PY) -m pyhil golden
 
 format: ## clang-format the firmware sources (.clang-format)
 	clang-format -i $(C_SOURCES)
@@ -127,12 +127,12 @@ paper: build ## the paper's runs (section 6) with reports in results/, and Table
 	$(PY) -m pyhil compare results/paper_3x results/paper_3x_sim
 
 bench: build cross ## instructions per step (callgrind), rig speed per CCBC (ideal, sim), ARM sizes
-	$(PY) -m pyhil.tools.bench
+	$(PY) -m pyhil bench
 
 MUTATION_MAX ?=
 
 mutation: setup ## mutation testing of strategy and safety code (tools/mutation.toml): score, survivors; MUTATION_MAX=N samples
-	$(PY) -m pyhil.tools.mutation $(if $(MUTATION_MAX),--max $(MUTATION_MAX)) --out results/mutation
+	$(PY) -m pyhil mutation $(if $(MUTATION_MAX),--max $(MUTATION_MAX)) --out results/mutation
 
 clean: ## remove build outputs (keeps .venv)
 	rm -rf $(BUILD)

@@ -1,18 +1,48 @@
-"""`pyhil` command line. User errors print one clear line and exit 2, never a traceback."""
+"""`pyhil` command line: the rig's runs and reports, and the developer tools.
+
+An error the user can fix (pyhil.errors.UserError: a bad scenario or data file, a bus
+that cannot be opened, a library not built) prints one line, `pyhil: error: ...`, and
+exits 2. Anything else is a bug and keeps its traceback. Results go to stdout,
+diagnostics through `logging` to stderr (--log-level).
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
-from pyhil.can.dbc import DbcError
-from pyhil.can.transport import CanRigError
-from pyhil.controller import BindingError
-from pyhil.plant.maps import DataFileError
-from pyhil.rig.scenario import BUS_MODES, ScenarioError
+from pyhil import __version__
+from pyhil.errors import UserError
 
-USER_ERRORS = (BindingError, CanRigError, DbcError, DataFileError, ScenarioError, ValueError, OSError)
+log = logging.getLogger("pyhil")
+
+# --trace-hz: as a scenario's run.trace_hz (pyhil.rig.scenario); at most one row per
+# 10 ms step.
+TRACE_HZ_MIN, TRACE_HZ_MAX = 0.1, 100.0
+COMPARE_SAMPLES_MIN = 2  # a correlation needs two instants
+
+
+def _trace_hz(text: str) -> float:
+    try:
+        hz = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not TRACE_HZ_MIN <= hz <= TRACE_HZ_MAX:
+        raise argparse.ArgumentTypeError(f"{text} Hz outside [{TRACE_HZ_MIN:g}, {TRACE_HZ_MAX:g}] Hz "
+                                         "(at most one row per 10 ms step)")
+    return hz
+
+
+def _samples(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < COMPARE_SAMPLES_MIN:
+        raise argparse.ArgumentTypeError(f"{n}: at least {COMPARE_SAMPLES_MIN} instants are needed")
+    return n
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -20,20 +50,20 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from pyhil.report.faults import safety_line, verdict_lines
     from pyhil.report.run import write_report
-    from pyhil.rig.runner import Loop
+    from pyhil.rig.runner import Loop, check_bus
     from pyhil.rig.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
-    if args.trace_hz:
+    if args.trace_hz is not None:
         sc = replace(sc, trace_hz=args.trace_hz)
     bus = args.bus or sc.bus
-    if bus not in BUS_MODES:
-        from pyhil.can.transport import parse_bus
-
-        parse_bus(bus)
+    check_bus(bus)  # before anything is written
     loop = Loop(sc, bus, attach=args.attach)
-    bar = tqdm(total=round(loop.t_end), unit="sim-s", desc=f"{sc.name} [{bus}]", disable=args.quiet,
+    # No progress bar where nobody watches it (a pipe, a log file, CI).
+    bar = tqdm(total=round(loop.t_end), unit="sim-s", desc=f"{sc.name} [{bus}]",
+               disable=args.quiet or not sys.stderr.isatty(),
                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} sim-s [{elapsed}<{remaining}]")
     last = [0]
 
@@ -43,19 +73,20 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.update(n - last[0])
             last[0] = n
 
-    result = loop.run(args.out, progress)
-    bar.close()
+    try:
+        result = loop.run(args.out, progress)
+    finally:
+        bar.close()
     s = result.summary
     if s.get("fault_verdicts") is not None:
-        from pyhil.report.faults import verdict_lines
-
         print("\n".join(verdict_lines(s)))
     elif s["safety_violations"]:
-        from pyhil.report.faults import safety_line
-
         print(safety_line(s))
+    if s.get("range_errors"):
+        log.warning("%d values outside their DBC signal's range were sent saturated (bus_stats.json: "
+                    "range_errors)", s["range_errors"])
     if not s["complete"]:
-        print(f"interrupted at {s['sim_s']} s: partial trace and summary (complete=false) in {args.out}")
+        log.warning("interrupted at %s s: partial trace and summary (complete=false) in %s", s["sim_s"], args.out)
     report = None if args.no_report else write_report(args.out)
     print(f"{s['distance_km']:.2f} km, {s['fuel_L_per_100km']} L/100 km, {s['elec_kWh_per_100km']} kWh/100 km, "
           f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
@@ -74,12 +105,13 @@ def cmd_faults(args: argparse.Namespace) -> int:
     for p in args.paths:
         paths += sorted(p.glob("*.toml")) if p.is_dir() else [p]
     if not paths:
-        raise ValueError(f"no scenario files in {', '.join(map(str, args.paths))}")
+        raise UserError(f"no scenario files in {', '.join(map(str, args.paths))}")
     scenarios = [load_scenario(p) for p in paths]  # all checked before any runs
-    failed = 0
     for path, sc in zip(paths, scenarios, strict=True):
         if not sc.faults:
-            raise ValueError(f"{path}: no [[fault]] tables")
+            raise UserError(f"{path}: no [[fault]] tables")
+    failed = 0
+    for path, sc in zip(paths, scenarios, strict=True):
         s = Loop(sc, args.bus or sc.bus).run(args.out / path.stem).summary
         ok = s.get("faults_pass", False)
         failed += not ok
@@ -93,57 +125,109 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def cmd_compare(args: argparse.Namespace) -> int:
+    from pyhil.report.compare import compare, print_table
+
+    print_table(compare(args.dir_a, args.dir_b, args.samples, args.seed), str(args.dir_a), str(args.dir_b))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pyhil.tools.demo import run
+
+    return run(args.record, args.outputs)
+
+
+def cmd_busload(args: argparse.Namespace) -> int:
+    from pyhil.can.busload import print_report
+
+    return print_report(args.dbc)
+
+
+def _tool(name: str):
+    """A developer tool's run(args), imported when it runs."""
+
+    def call(args: argparse.Namespace) -> int:
+        import importlib
+
+        return importlib.import_module(f"pyhil.tools.{name}").run(args)
+
+    return call
+
+
+BUS_HELP = ("ideal (signals straight to the controller), sim (DBC frames on the in-process simulated bus), "
+            "or a python-can INTERFACE:CHANNEL[@BITRATE] such as socketcan:vcan0, virtual:rig, "
+            "slcan:/dev/ttyACM0@500000 (default: the scenario's run.bus)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from pyhil.tools import bench, golden, hil, mutation
+
     ap = argparse.ArgumentParser(prog="pyhil", description="PHSB VCU rig and tools")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap.add_argument("--version", action="version", version=f"pyhil {__version__}")
+    ap.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info",
+                    help="diagnostics on stderr from this level on (default info)")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
     r = sub.add_parser("run", help="run a scenario closed-loop and write summary, trace and report")
-    r.add_argument("scenario", type=Path)
-    r.add_argument("--bus", help="ideal (signals), sim (DBC frames on a simulated bus), or a python-can "
-                   "INTERFACE:CHANNEL[@BITRATE]: socketcan:vcan0, virtual:rig, slcan:/dev/ttyACM0@500000")
+    r.add_argument("scenario", type=Path, help="the scenario file (TOML, see scenarios/)")
+    r.add_argument("--bus", help=BUS_HELP)
     r.add_argument("--attach", action="store_true", help="with a CAN bus: use the controller already on it")
-    r.add_argument("--out", type=Path, required=True)
-    r.add_argument("--trace-hz", type=float, help="trace rate (default 10 Hz or the scenario's)")
+    r.add_argument("--out", type=Path, required=True, help="output directory (created; this run's files replace "
+                   "those of an earlier run)")
+    r.add_argument("--trace-hz", type=_trace_hz, metavar="HZ",
+                   help=f"trace.csv rate, {TRACE_HZ_MIN:g} to {TRACE_HZ_MAX:g} Hz (default: the scenario's, else 10)")
     r.add_argument("--no-report", action="store_true", help="skip the plots and report.md")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="no progress bar (there is none when stderr is no terminal)")
+    r.set_defaults(func=cmd_run)
+
     c = sub.add_parser("compare", help="the paper's Table 3 for two runs")
-    c.add_argument("dir_a", type=Path)
-    c.add_argument("dir_b", type=Path)
-    c.add_argument("--samples", type=int, default=4000)
-    c.add_argument("--seed", type=int, default=1)
+    c.add_argument("dir_a", type=Path, help="the first run's output directory (with trace.csv)")
+    c.add_argument("dir_b", type=Path, help="the second run's output directory")
+    c.add_argument("--samples", type=_samples, default=4000,
+                   help=f"random instants compared (at least {COMPARE_SAMPLES_MIN}; default 4000)")
+    c.add_argument("--seed", type=int, default=1, help="seed of the random instants (default 1)")
+    c.set_defaults(func=cmd_compare)
+
     d = sub.add_parser("demo", help="scripted drive through every energy and work mode")
     d.add_argument("--record", type=Path, help="write the raw input vectors (CSV) here")
     d.add_argument("--outputs", type=Path, help="write the raw outputs (CSV) here")
+    d.set_defaults(func=cmd_demo)
+
     f = sub.add_parser("faults", help="run fault scenarios (scenarios/faults) and check what each expects")
     f.add_argument("paths", type=Path, nargs="*", default=[Path("scenarios/faults")],
                    help="scenario files or directories (default scenarios/faults)")
     f.add_argument("--bus", help="sim (default: the scenario's), or a python-can INTERFACE:CHANNEL")
-    f.add_argument("--out", type=Path, default=Path("results/faults"))
+    f.add_argument("--out", type=Path, default=Path("results/faults"),
+                   help="where each scenario's outputs go, one directory each (default results/faults)")
     f.add_argument("--verbose", action="store_true", help="every check, also of passing scenarios")
+    f.set_defaults(func=cmd_faults)
+
     b = sub.add_parser("busload", help="worst-case periodic bus load of a DBC")
-    b.add_argument("--dbc", type=Path, default=None)
-    args = ap.parse_args(argv)
+    b.add_argument("--dbc", type=Path, default=None, help="the DBC (default: the package's pyhil/can/phsb.dbc)")
+    b.set_defaults(func=cmd_busload)
+
+    for name, mod, text in (
+        ("hil", hil, "the HIL regression on a SocketCAN interface (make hil)"),
+        ("golden", golden, "golden vectors: the core on the emulated Cortex-M4, bit for bit (make mcu-test)"),
+        ("bench", bench, "instructions per step, rig speed, ARM sizes (make bench)"),
+        ("mutation", mutation, "mutation testing of the strategy and safety code (make mutation)"),
+    ):
+        t = sub.add_parser(name, help=text, description=(mod.__doc__ or text).split("\n\n")[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        mod.add_arguments(t)
+        t.set_defaults(func=_tool(name))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="pyhil: %(message)s", stream=sys.stderr)
     try:
-        if args.cmd == "run":
-            return cmd_run(args)
-        if args.cmd == "faults":
-            return cmd_faults(args)
-        if args.cmd == "compare":
-            from pyhil.report.compare import compare, print_table
-
-            print_table(compare(args.dir_a, args.dir_b, args.samples, args.seed), str(args.dir_a), str(args.dir_b))
-            return 0
-        if args.cmd == "demo":
-            from pyhil.tools.demo import run
-
-            return run(args.record, args.outputs)
-        if args.cmd == "busload":
-            from pyhil.can.busload import print_report
-
-            return print_report(args.dbc)
-    except USER_ERRORS as exc:
+        return args.func(args)
+    except UserError as exc:
         print(f"pyhil: error: {exc}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

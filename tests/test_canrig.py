@@ -12,7 +12,7 @@ import can
 import cantools
 import pytest
 
-from pyhil.can.transport import VCU_PROGRAM, VirtualController, parse_bus
+from pyhil.can.transport import CanRigError, VirtualController, parse_bus, vcu_program
 from pyhil.rig.cycles import Cycle
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
@@ -77,7 +77,7 @@ def test_lockstep_runs_are_deterministic(tmp_path, lib):
                                       ("vcan0", None), ("x:", None), ("pcan:PCAN_USBBUS1@fast", None)])
 def test_parse_bus(spec, ok):
     if ok is None:
-        with pytest.raises(ValueError):
+        with pytest.raises(CanRigError):
             parse_bus(spec)
     else:
         assert parse_bus(spec) == ok
@@ -92,8 +92,8 @@ def test_missing_interface_is_a_clear_error(tmp_path):
 
 
 def test_vcu_program_options():
-    assert subprocess.run([str(VCU_PROGRAM), "--help"], capture_output=True).returncode == 0
-    r = subprocess.run([str(VCU_PROGRAM), "--clock", "sometimes", "--iface", "vcan0"], capture_output=True, text=True)
+    assert subprocess.run([str(vcu_program()), "--help"], capture_output=True).returncode == 0
+    r = subprocess.run([str(vcu_program()), "--clock", "sometimes", "--iface", "vcan0"], capture_output=True, text=True)
     assert r.returncode == 2 and "usage" in r.stderr
-    r = subprocess.run([str(VCU_PROGRAM), "--iface", "nosuchcan0", "--clock", "lockstep"], capture_output=True, text=True)
+    r = subprocess.run([str(vcu_program()), "--iface", "nosuchcan0", "--clock", "lockstep"], capture_output=True, text=True)
     assert r.returncode == 3 and "no CAN interface 'nosuchcan0'" in r.stderr

@@ -13,6 +13,7 @@ import pytest
 from pyhil.can.codec import FrameCodec
 from pyhil.can.dbc import load_dbc
 from pyhil.can.e2e import frame_checksum
+from pyhil.errors import UserError
 from pyhil.rig.faultinject import (
     CONTROLLER_DOWN,
     CONTROLLER_RESET,
@@ -102,7 +103,7 @@ def test_cli_refuses_a_bad_fault_table_in_one_line(tmp_path):
 def test_faults_need_a_bus(tmp_path):
     from pyhil.rig.runner import Loop
 
-    with pytest.raises(ValueError, match="run it on a bus"):
+    with pytest.raises(UserError, match="run it on a bus"):
         Loop(load_scenario(ROOT / "scenarios" / "faults" / "crc.toml"), "ideal")
 
 

@@ -22,10 +22,9 @@ def test_generated_files_are_current(gen):
     assert gen.main(["--check"]) == 0, "run `make gen` and commit the result"
 
 
-def test_stale_file_is_detected(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(tables, "OUT_DIR", tmp_path)
+def test_stale_file_is_detected(tmp_path, capsys):
     params = tables.Params()
-    files = tables.render(tables.build_tables(params), params)
+    files = tables.render(tables.build_tables(params), params, root=tmp_path)
     files = {tmp_path / p.name: text for p, text in files.items()}
     for p, text in files.items():
         p.write_text(text.replace("1200", "1201"))

@@ -42,8 +42,8 @@ def test_missing_qemu_names_the_package(tmp_path, monkeypatch):
 
 
 def test_image_has_no_float_helpers():
-    assert golden.MCU_IMAGE.is_file(), "make cross builds it"
-    r = subprocess.run([sys.executable, str(CHECK), "--nm", "arm-none-eabi-nm", "--image", str(golden.MCU_IMAGE)],
+    assert golden.mcu_image().is_file(), "make cross builds it"
+    r = subprocess.run([sys.executable, str(CHECK), "--nm", "arm-none-eabi-nm", "--image", str(golden.mcu_image())],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
 

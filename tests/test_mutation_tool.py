@@ -12,7 +12,6 @@ import pytest
 
 from pyhil.tools.cmutate import OPERATORS, Mutant, find_mutants, tokenize
 from pyhil.tools.mutation import (
-    DEFAULT_CONFIG,
     CompileStep,
     Config,
     Job,
@@ -25,6 +24,8 @@ from pyhil.tools.mutation import (
     run_mutant,
     sample,
 )
+
+ROOT = Path(__file__).resolve().parent.parent
 
 SNIPPET = r"""#include <stdint.h>
 #define LIMIT(x) ((x) < 10 ? (x) : 10) /* a macro: not mutated */
@@ -104,7 +105,7 @@ def test_mutant_apply_and_diff():
 
 def test_every_core_file_is_parsed():
     """The configured sources (whatever their current content): mutants only in code."""
-    cfg = load_config(DEFAULT_CONFIG)
+    cfg = load_config(ROOT / "tools" / "mutation.toml", ROOT)
     for path in cfg.files:
         src = path.read_text()
         ms = find_mutants(src, path.name)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from pyhil.report.compare import compare
-from pyhil.report.run import read_trace
 from pyhil.rig.cycles import load_cycle
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
+from pyhil.rig.trace import read_trace
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -12,8 +12,9 @@ import pytest
 from pyhil.report.compare import compare
 from pyhil.report.run import write_report
 from pyhil.rig.cycles import Cycle, load_cycle
-from pyhil.rig.runner import TRACE_FIELDS, Loop
+from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
+from pyhil.rig.trace import TRACE_FIELDS
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_KEYS = {"distance_km", "fuel_L", "fuel_L_per_100km", "elec_kWh", "elec_kWh_per_100km", "soc_initial_pct",

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.controller.binding import DEFAULT_LIB
+from pyhil.resources import library_path
 
-LIB = Path(os.environ.get("PYHIL_LIBVCU") or DEFAULT_LIB)
+LIB = library_path()
 EXPECTED = os.environ.get("PYHIL_EXPECT_SANITIZERS") == "1"
 
 

@@ -17,7 +17,7 @@ export MPLCONFIGDIR=${MPLCONFIGDIR:-/tmp/mpl-hil}
 mkdir -p "$OUT"
 
 run_here() {
-  "$PY" -m pyhil.tools.hil --iface "$IFACE" --out "$OUT"
+  "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT"
 }
 
 if ip link show "$IFACE" >/dev/null 2>&1; then

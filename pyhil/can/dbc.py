@@ -7,13 +7,16 @@ from pathlib import Path
 import cantools
 from cantools.database.can import Database, Message
 
-DEFAULT_DBC = Path(__file__).resolve().parent / "phsb.dbc"
+from pyhil.errors import UserError
+from pyhil.resources import dbc_path
+
+DEFAULT_DBC = dbc_path()  # package data: the one copy of the DBC
 
 COUNTER = "alive_counter"
 CHECKSUM = "checksum"
 
 
-class DbcError(ValueError):
+class DbcError(UserError):
     """The DBC cannot be used; the message says which file and what to fix."""
 
 

@@ -37,8 +37,9 @@ import can
 from pyhil.can.busstats import BusStats
 from pyhil.can.dbc import load_dbc
 from pyhil.controller import Vcu
+from pyhil.errors import UserError
+from pyhil.resources import program
 
-VCU_PROGRAM = Path(__file__).resolve().parents[2] / "build" / "host" / "vcu"
 SYNC_ID = 0x050
 PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300
 VCU_IDS = {PTCMD_ID, AUXCMD_ID, STATUS_ID}
@@ -46,7 +47,7 @@ REPLY_TIMEOUT_S = 10.0  # how long a live controller may take to answer one step
 POLL_S = 0.01  # receive slice; the controller's process is checked between slices
 
 
-class CanRigError(RuntimeError):
+class CanRigError(UserError):
     """The bus or the controller failed; the message says what and what to do."""
 
     def __init__(self, message: str) -> None:
@@ -58,13 +59,19 @@ class ControllerLostError(CanRigError):
     """The controller's process exited (or its node thread ended) during a run."""
 
 
+def vcu_program() -> Path:
+    """The controller program of the host build (pyhil.resources: the build directory)."""
+    return program("vcu")
+
+
 def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S) -> subprocess.Popen:
     """Start `vcu --iface IFACE --clock CLOCK` and wait until it is on the bus: it prints
     one line on stderr once its socket is bound. Its stop report comes at exit
     (`proc.communicate()`, bytes)."""
-    if not VCU_PROGRAM.is_file():
-        raise CanRigError(f"{VCU_PROGRAM}: controller program not built; run `make build`")
-    proc = subprocess.Popen([str(VCU_PROGRAM), "--iface", iface, "--clock", clock], stderr=subprocess.PIPE)
+    exe = vcu_program()
+    if not exe.is_file():
+        raise CanRigError(f"{exe}: controller program not built; run `make build`")
+    proc = subprocess.Popen([str(exe), "--iface", iface, "--clock", clock], stderr=subprocess.PIPE)
     fd = proc.stderr.fileno()
     line = b""
     deadline = time.monotonic() + timeout_s
@@ -86,18 +93,29 @@ def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S)
     return proc
 
 
+def interface_names() -> list[str]:
+    """The interface names python-can knows (its own and its plugins')."""
+    from can.interfaces import VALID_INTERFACES
+
+    return sorted(VALID_INTERFACES)
+
+
 def parse_bus(spec: str) -> tuple[str, str, int]:
-    """'interface:channel[@bitrate]' as python-can takes them; bitrate default 500k."""
+    """'interface:channel[@bitrate]' as python-can takes them; bitrate default 500k.
+    An interface python-can does not know is refused here, before anything is opened."""
     if ":" not in spec:
-        raise ValueError(f"bus {spec!r}: expected ideal, sim or INTERFACE:CHANNEL[@BITRATE]")
+        raise CanRigError(f"bus {spec!r}: expected ideal, sim or INTERFACE:CHANNEL[@BITRATE]")
     interface, rest = spec.split(":", 1)
     channel, _, rate = rest.partition("@")
     if not interface or not channel:
-        raise ValueError(f"bus {spec!r}: expected INTERFACE:CHANNEL[@BITRATE], e.g. socketcan:vcan0")
+        raise CanRigError(f"bus {spec!r}: expected INTERFACE:CHANNEL[@BITRATE], e.g. socketcan:vcan0")
+    if interface not in interface_names():
+        raise CanRigError(f"bus {spec!r}: no python-can interface {interface!r}; valid interfaces: "
+                          f"{', '.join(interface_names())}")
     try:
         bitrate = int(rate) if rate else 500_000
     except ValueError:
-        raise ValueError(f"bus {spec!r}: bitrate {rate!r} is not a number") from None
+        raise CanRigError(f"bus {spec!r}: bitrate {rate!r} is not a number") from None
     return interface, channel, bitrate
 
 

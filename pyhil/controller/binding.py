@@ -13,6 +13,7 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from pyhil import resources
 from pyhil.controller.types import (
     SAFETY_RULES,
     SRC_ALL,
@@ -22,12 +23,10 @@ from pyhil.controller.types import (
     SeriesSub,
     WorkMode,
 )
-
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_LIB = ROOT / "build" / "host" / "libvcu.so"
+from pyhil.errors import UserError
 
 
-class BindingError(RuntimeError):
+class BindingError(UserError):
     """The controller library is missing or does not match this binding."""
 
 
@@ -228,9 +227,12 @@ def raw_fields(s: C.Structure) -> dict[str, int]:
 
 
 def load_library(path: Path | str | None = None) -> C.CDLL:
-    lib_path = Path(path or os.environ.get("PYHIL_LIBVCU") or DEFAULT_LIB)
+    """The controller library: `path`, else found as pyhil.resources documents
+    ($PYHIL_LIBVCU, else build/host/libvcu.so of the checkout)."""
+    lib_path = Path(path) if path else resources.library_path()
     if not lib_path.is_file():
-        raise BindingError(f"{lib_path}: controller library not built; run `make build`")
+        via = f" (from ${resources.LIB_ENV})" if not path and os.environ.get(resources.LIB_ENV) else ""
+        raise BindingError(f"{lib_path}{via}: controller library not built; run `make build`")
     lib = C.CDLL(str(lib_path))
     for fn in ("vcu_sizeof_ctx", "vcu_sizeof_inputs", "vcu_sizeof_outputs", "vcu_sizeof_calib"):
         getattr(lib, fn).restype = C.c_uint32

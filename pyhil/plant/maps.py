@@ -14,12 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from pyhil.errors import UserError
 from pyhil.plant.params import Params
+from pyhil.resources import data_dir
 
-DATA_DIR = Path(__file__).resolve().parent / "data"
+DATA_DIR = data_dir()  # package data (pyhil.resources)
 
 
-class DataFileError(ValueError):
+class DataFileError(UserError):
     """A data file is missing or malformed; the message names the file and line."""
 
 

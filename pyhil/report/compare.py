@@ -6,17 +6,20 @@ from pathlib import Path
 
 import numpy as np
 
-from pyhil.report.run import read_trace
+from pyhil.errors import UserError
+from pyhil.rig.trace import read_trace
 
 PAPER = {"max_err_mps": 0.1071, "min_err_mps": 0.0, "std_err_mps": 0.0316, "r": 0.98, "r2": 0.96}
 
 
 def compare(dir_a: Path, dir_b: Path, samples: int = 4000, seed: int = 1) -> dict[str, float]:
+    if samples < 2:
+        raise UserError(f"compare: {samples} samples: at least 2 instants are needed")
     a, b = read_trace(dir_a / "trace.csv"), read_trace(dir_b / "trace.csv")
     t0 = max(a["t_s"][0], b["t_s"][0])
     t1 = min(a["t_s"][-1], b["t_s"][-1])
     if t1 <= t0:
-        raise ValueError(f"{dir_a} and {dir_b}: the traces do not overlap in time")
+        raise UserError(f"{dir_a} and {dir_b}: the traces do not overlap in time")
     t = np.sort(np.random.default_rng(seed).uniform(t0, t1, samples))
     x = np.interp(t, a["t_s"], a["v_kmh"]) / 3.6
     y = np.interp(t, b["t_s"], b["v_kmh"]) / 3.6

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
@@ -16,25 +15,12 @@ from pyhil.design import optimal_area
 from pyhil.plant.maps import load_engine
 from pyhil.plant.params import Params
 from pyhil.report.faults import markdown as fault_markdown
+from pyhil.rig.trace import read_trace
 
 MODE_LEVEL = {"EV": 1, "CS": 2, "CD": 3}  # the paper's Fig. 18 numbering
 # Summary entries with sections of their own rather than a table row.
 STRUCTURED = {"mode_switches", "safety_violations_by_rule", "safety_first_violations", "fault_verdicts",
               "controller_lost"}
-
-
-def read_trace(path: Path) -> dict[str, np.ndarray]:
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        raise ValueError(f"{path}: empty trace")
-    out: dict[str, np.ndarray] = {}
-    for key in rows[0]:
-        if key == "energy_mode":
-            out[key] = np.array([MODE_LEVEL.get(r[key], 0) for r in rows])
-        else:
-            out[key] = np.array([float(r[key]) if r[key] != "" else np.nan for r in rows])
-    return out
 
 
 def _save(fig, path: Path) -> str:
@@ -75,7 +61,7 @@ def make_plots(out_dir: Path, tr: dict[str, np.ndarray], bus: dict | None) -> li
     ax[0].axhline(65, ls=":", c="gray")
     ax[0].axhline(30, ls=":", c="gray")
     ax[0].set(ylabel="SoC [%]", title="SoC (Fig. 17) and energy mode (Fig. 18)")
-    ax[1].step(t, tr["energy_mode"], where="post")
+    ax[1].step(t, [MODE_LEVEL.get(m, 0) for m in tr["energy_mode"]], where="post")
     ax[1].set(xlabel="t [s]", yticks=[1, 2, 3], yticklabels=["EV", "CS", "CD"])
     figs.append(("SoC and energy mode", _save(fig, out_dir / "soc_mode.png")))
 

@@ -24,6 +24,7 @@ from typing import Any
 from cantools.database.can import Database, Message
 
 from pyhil.can.dbc import CHECKSUM, COUNTER
+from pyhil.errors import UserError
 
 FLAG_BITS: dict[str, int] = {
     "PEDAL_LOST": 0, "SPEED_LOST": 1, "TM_LOST": 2, "TM_LIM_LOST": 3, "ISG_LOST": 4, "ISG_LIM_LOST": 5,
@@ -65,7 +66,7 @@ EXPECT: dict[str, tuple[Any, Any]] = {
 }
 
 
-class FaultSpecError(ValueError):
+class FaultSpecError(UserError):
     """A [[fault]] table is unusable; the message names the field (the loader adds the file)."""
 
 

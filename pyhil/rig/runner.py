@@ -17,7 +17,6 @@ their torque (`controller_lost`), then stops with the error.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -28,24 +27,20 @@ from pathlib import Path
 import numpy as np
 
 from pyhil.can.dbc import load_dbc
-from pyhil.can.transport import CanRigError
+from pyhil.can.transport import CanRigError, parse_bus
 from pyhil.controller import EnergyMode, RawInputs, Vcu, load_library
 from pyhil.design import optimal_area
+from pyhil.errors import UserError
 from pyhil.plant.driver import PiDriver
 from pyhil.plant.interp import Lut1
 from pyhil.plant.maps import load_engine
 from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands, Plant
 from pyhil.rig.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
-from pyhil.rig.scenario import Scenario
+from pyhil.rig.scenario import BUS_MODES, Scenario
+from pyhil.rig.trace import TraceWriter
 
 DT_S = 0.01
-TRACE_FIELDS = (
-    "t_s", "v_ref_kmh", "v_kmh", "soc_pct", "energy_mode", "work_mode", "clutch", "eng_spd_rpm",
-    "eng_trq_Nm", "isg_trq_Nm", "tm_spd_rpm", "tm_trq_Nm", "brake_friction_Nm", "batt_power_kW",
-    "fuel_L_cum", "elec_kWh_cum", "p_demand_kW", "p_out_kW", "acc_pedal", "eng_bsfc_g_per_kWh",
-    "fault_flags",
-)
 COAST_EXTRA_STEPS = 3  # after a controller death: the command timeout, then this many steps
 
 
@@ -56,19 +51,10 @@ class RunResult:
     bus_stats: dict | None = None
 
 
-class Trace:
-    """Rows written as they come, so an interrupted run leaves a valid partial file."""
-
-    def __init__(self, path: Path) -> None:
-        self._fh = path.open("w", newline="")
-        self._w = csv.writer(self._fh)
-        self._w.writerow(TRACE_FIELDS)
-
-    def row(self, values: tuple) -> None:
-        self._w.writerow(values)
-
-    def close(self) -> None:
-        self._fh.close()
+def check_bus(bus: str) -> None:
+    """Refuse a bus specification that cannot work, before a run writes anything."""
+    if bus not in BUS_MODES:
+        parse_bus(bus)
 
 
 class Loop:
@@ -82,7 +68,7 @@ class Loop:
         self.sc = scenario
         self.bus = bus
         if scenario.faults and bus == "ideal":
-            raise ValueError(f"scenario {scenario.name} injects faults into frames: run it on a bus "
+            raise UserError(f"scenario {scenario.name} injects faults into frames: run it on a bus "
                              "(--bus sim, or a CAN interface such as virtual:rig)")
         self.attach, self.inject = attach, inject
         self.transport = None  # the python-can transport while a CAN run is on
@@ -131,7 +117,7 @@ class Loop:
         """`on_inputs` sees the controller's inputs of every step (ideal bus only): the
         golden vectors of pyhil.golden are recorded through it."""
         out_dir.mkdir(parents=True, exist_ok=True)
-        trace = Trace(out_dir / "trace.csv")
+        trace = TraceWriter(out_dir / "trace.csv")
         p, drv, vcu = self.plant, self.driver, self.vcu
         raw = RawInputs()
         raw.valid = 0x1FF

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from pyhil.can.dbc import DbcError, load_dbc
+from pyhil.errors import UserError
 from pyhil.plant.maps import DataFileError
 from pyhil.rig.cycles import Cycle, load_cycle
 from pyhil.rig.faultspec import FaultSpec, FaultSpecError, parse_faults
@@ -42,7 +43,7 @@ BUS_MODES = ("ideal", "sim")
 START_MAX_KMH = 2.0  # a cycle window must begin (nearly) at rest: the plant starts there
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError):
     """A scenario file is unusable; the message names the file and the field."""
 
 

@@ -1,4 +1,4 @@
-"""`make bench`: instructions per 10 ms controller step (callgrind) and ARM sizes.
+"""`pyhil bench` (make bench): instructions per 10 ms controller step (callgrind) and ARM sizes.
 
 Instructions are counted, not timed, so the figure repeats on any x86-64 machine for
 the same binary and input sequence (the demo's recorded inputs).
@@ -9,14 +9,13 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
+from pyhil.errors import UserError
+from pyhil.resources import checkout, program
 from pyhil.tools.demo import run as run_demo
 
-ROOT = Path(__file__).resolve().parents[2]
-BUILD = ROOT / "build"
 GOAL_INSTR_PER_STEP = 3000
 
 
@@ -36,7 +35,7 @@ def callgrind_per_step(replay: Path, inputs: Path) -> tuple[float, int]:
 
 
 def arm_sizes(cpu: str) -> tuple[int, int, int] | None:
-    lib = BUILD / cpu / "libvcu_core.a"
+    lib = checkout() / "build" / cpu / "libvcu_core.a"
     if not lib.is_file() or not shutil.which("arm-none-eabi-size"):
         return None
     out = subprocess.run(["arm-none-eabi-size", "-t", str(lib)], check=True, capture_output=True, text=True)
@@ -52,7 +51,7 @@ def rig_wall_s(bus: str) -> float:
     from pyhil.rig.runner import Loop
     from pyhil.rig.scenario import load_scenario
 
-    sc = replace(load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml"), cycle=load_cycle("ccbc"))
+    sc = replace(load_scenario(checkout() / "scenarios" / "paper_3x_ccbc_10Ah.toml"), cycle=load_cycle("ccbc"))
     best = float("inf")
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(3):
@@ -70,14 +69,14 @@ def hil_figures() -> None:
     from pyhil.rig.runner import Loop
     from pyhil.rig.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "hil_regression.toml")
+    sc = load_scenario(checkout() / "scenarios" / "hil_regression.toml")
     has_vcan = sp.run(["ip", "link", "show", "vcan0"], capture_output=True).returncode == 0
     bus = "socketcan:vcan0" if has_vcan else "virtual:bench"
     with tempfile.TemporaryDirectory() as tmp:
         s = Loop(replace(sc), bus).run(Path(tmp)).summary
     print(f"lockstep over python-can {bus}, natively: {s['sim_s'] / s['wall_s']:.1f}x real time "
           f"({'vcan0' if has_vcan else 'no vcan on this kernel; the virtual bus instead'})")
-    checks = ROOT / "results" / "hil" / "hil_checks.json"
+    checks = checkout() / "results" / "hil" / "hil_checks.json"
     if checks.is_file():
         c = json.loads(checks.read_text())
         rt = c["realtime"]
@@ -88,13 +87,18 @@ def hil_figures() -> None:
         print("no make hil results yet: run `make hil` for lockstep speed on vcan and realtime period error")
 
 
-def main() -> int:
+def add_arguments(ap) -> None:
+    """`pyhil bench` has no options."""
+
+
+def run(args=None) -> int:
+    """`pyhil bench` (make bench): the figures, printed."""
+    build = checkout() / "build"
     if not shutil.which("valgrind"):
-        print("bench: valgrind missing: apt-get install valgrind", file=sys.stderr)
-        return 2
-    inputs = BUILD / "demo_inputs.csv"
+        raise UserError("bench: valgrind missing: apt-get install valgrind")
+    inputs = build / "demo_inputs.csv"
     run_demo(record=inputs, echo=lambda *_: None)
-    per_step, steps = callgrind_per_step(BUILD / "host" / "vcu_replay", inputs)
+    per_step, steps = callgrind_per_step(program("vcu_replay"), inputs)
     verdict = "ok" if per_step <= GOAL_INSTR_PER_STEP else "OVER GOAL"
     print(f"vcu_step, x86-64 -O2: {per_step:.0f} instructions per 10 ms step "
           f"(mean over {steps} demo steps; goal <= {GOAL_INSTR_PER_STEP}: {verdict})")
@@ -107,7 +111,7 @@ def main() -> int:
     try:
         from pyhil.tools import golden
 
-        d = BUILD / "golden"
+        d = build / "golden"
         d.mkdir(parents=True, exist_ok=True)
         golden.record_inputs(d / "inputs.bin")
         per_tick = golden.run_mcu(d)
@@ -123,7 +127,3 @@ def main() -> int:
         if sizes:
             print(f"core on {cpu}: .text {sizes[0]} B, .data {sizes[1]} B, .bss {sizes[2]} B")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Golden vectors: the controller core on an emulated Cortex-M4 against the host build.
 
-`make mcu-test` runs `python -m pyhil.tools.golden`:
+`make mcu-test` runs `pyhil golden`:
 1. records the controller's inputs of a closed-loop CCBC (in-process rig, ideal bus),
 2. runs them through the host build (build/host/vcu_golden),
 3. runs them through the bare-metal image on QEMU's mps2-an386 (semihosting, -icount),
@@ -15,14 +15,13 @@ import re
 import shutil
 import struct
 import subprocess
-import sys
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-HOST_RUNNER = ROOT / "build" / "host" / "vcu_golden"
-MCU_IMAGE = ROOT / "build" / "cortex-m4" / "vcu_golden_mcu.elf"
+from pyhil.errors import UserError
+from pyhil.resources import checkout, program
+
 IN_FMT = struct.Struct("<17H")
 OUT_FMT = struct.Struct("<10HIHiI")
 OUT_FIELDS = ("tm_trq_dNm", "isg_trq_dNm", "eng_trq_dNm", "eng_spd_req_rpm", "brk_fric_daNm", "eng_on",
@@ -33,8 +32,18 @@ OUT_FIELDS = ("tm_trq_dNm", "isg_trq_dNm", "eng_trq_dNm", "eng_spd_req_rpm", "br
 CALIB_INSTR = 200_000
 
 
-class GoldenError(RuntimeError):
-    pass
+class GoldenError(UserError):
+    """A golden-vector run cannot be made (a program not built, QEMU missing or failing)."""
+
+
+def host_runner() -> Path:
+    """The host build's golden-vector runner (pyhil.resources: the build directory)."""
+    return program("vcu_golden")
+
+
+def mcu_image() -> Path:
+    """The Cortex-M4 image `make cross` builds in the checkout."""
+    return checkout() / "build" / "cortex-m4" / "vcu_golden_mcu.elf"
 
 
 def record_inputs(path: Path, repetitions: int = 1) -> int:
@@ -44,7 +53,7 @@ def record_inputs(path: Path, repetitions: int = 1) -> int:
     from pyhil.rig.runner import Loop
     from pyhil.rig.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "paper_3x_ccbc_10Ah.toml")
+    sc = load_scenario(checkout() / "scenarios" / "paper_3x_ccbc_10Ah.toml")
     sc = replace(sc, cycle=load_cycle("ccbc").repeated(repetitions))
     names = [f for f, _ in RawInputs._fields_]
     chunks: list[bytes] = []
@@ -59,9 +68,13 @@ def record_inputs(path: Path, repetitions: int = 1) -> int:
 
 
 def run_host(inputs: Path, out: Path) -> None:
-    if not HOST_RUNNER.is_file():
-        raise GoldenError(f"{HOST_RUNNER}: not built; run `make build`")
-    subprocess.run([str(HOST_RUNNER), str(inputs), str(out)], check=True)
+    exe = host_runner()
+    if not exe.is_file():
+        raise GoldenError(f"{exe}: not built; run `make build`")
+    try:
+        subprocess.run([str(exe), str(inputs), str(out)], check=True)
+    except subprocess.CalledProcessError as exc:
+        raise GoldenError(f"{exe} failed (exit {exc.returncode})") from None
 
 
 def run_mcu(workdir: Path, timeout_s: float = 900.0) -> float:
@@ -69,13 +82,17 @@ def run_mcu(workdir: Path, timeout_s: float = 900.0) -> float:
     qemu = shutil.which("qemu-system-arm")
     if qemu is None:
         raise GoldenError("qemu-system-arm missing: apt-get install qemu-system-arm")
-    if not MCU_IMAGE.is_file():
-        raise GoldenError(f"{MCU_IMAGE}: not built; run `make cross` (needs gcc-arm-none-eabi, "
+    image = mcu_image()
+    if not image.is_file():
+        raise GoldenError(f"{image}: not built; run `make cross` (needs gcc-arm-none-eabi, "
                           "libnewlib-arm-none-eabi)")
     cmd = [qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
            "-serial", "none", "-semihosting-config", "enable=on,target=native",
-           "-icount", "shift=0", "-kernel", str(MCU_IMAGE)]
-    r = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout_s)
+           "-icount", "shift=0", "-kernel", str(image)]
+    try:
+        r = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise GoldenError(f"the emulated MCU did not finish within {timeout_s:g} s") from None
     if r.returncode != 0 or "golden: done" not in r.stdout + r.stderr:
         raise GoldenError(f"the emulated MCU failed (exit {r.returncode}): {(r.stdout + r.stderr).strip()}")
     m = re.search(r"calib_ticks_200000_instr=(\d+)", r.stdout + r.stderr)
@@ -101,21 +118,20 @@ def compare(host_out: Path, mcu_out: Path, instr_per_tick: float) -> dict:
             "instr_mean": sum(cycles) / max(len(cycles), 1), "instr_max": max(cycles, default=0)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="bit-exact check of the core on an emulated Cortex-M4")
-    ap.add_argument("--dir", type=Path, default=ROOT / "build" / "golden")
-    ap.add_argument("--repetitions", type=int, default=1, help="CCBC repetitions to record")
-    args = ap.parse_args(argv)
-    d = args.dir
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """`pyhil golden`'s options."""
+    ap.add_argument("--dir", type=Path, help="work directory (default: the checkout's build/golden)")
+    ap.add_argument("--repetitions", type=int, default=1, help="CCBC repetitions to record (default 1)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`pyhil golden` (make mcu-test): 0 bit-exact, 1 a difference."""
+    d = args.dir or checkout() / "build" / "golden"
     d.mkdir(parents=True, exist_ok=True)
-    try:
-        steps = record_inputs(d / "inputs.bin", args.repetitions)
-        run_host(d / "inputs.bin", d / "host_out.bin")
-        per_tick = run_mcu(d)
-        r = compare(d / "host_out.bin", d / "mcu_out.bin", per_tick)
-    except (GoldenError, subprocess.SubprocessError, OSError) as exc:
-        print(f"mcu-test: error: {exc}", file=sys.stderr)
-        return 2
+    steps = record_inputs(d / "inputs.bin", args.repetitions)
+    run_host(d / "inputs.bin", d / "host_out.bin")
+    per_tick = run_mcu(d)
+    r = compare(d / "host_out.bin", d / "mcu_out.bin", per_tick)
     r["instr_per_tick"] = per_tick
     if r["host_steps"] != steps or r["target_steps"] != steps:
         print(f"mcu-test: {steps} steps recorded, host gave {r['host_steps']}, target {r['target_steps']}")
@@ -127,7 +143,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"cost on the emulated Cortex-M4 (QEMU -icount; SysTick resolution {per_tick:.0f} instructions): "
           f"{r['instr_mean']:.0f} instructions per 10 ms step mean, {r['instr_max']:.0f} worst")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """The HIL regression on a SocketCAN interface (`make hil` runs it, natively or in a VM).
 
-    python -m pyhil.tools.hil --iface vcan0 --out results/hil
+    pyhil hil --iface vcan0 --out results/hil
 
 Checks, each written to hil_checks.json and hil_report.md:
 1. lockstep: the scenario closed-loop against the controller program (build/host/vcu)
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import os
 import random
 import shutil
@@ -45,15 +46,19 @@ import can
 
 from pyhil.can.codec import FrameCodec
 from pyhil.can.e2e import frame_checksum
-from pyhil.can.transport import VCU_PROGRAM, CanRigError, ControllerLostError, open_bus, start_controller
+from pyhil.can.transport import CanRigError, ControllerLostError, open_bus, start_controller, vcu_program
+from pyhil.errors import UserError
 from pyhil.report.compare import compare
+from pyhil.resources import checkout
 from pyhil.rig.faultspec import FLAG_BITS
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_SCENARIO = ROOT / "scenarios" / "hil_regression.toml"
-FAULT_SCENARIO = ROOT / "scenarios" / "faults" / "controller_restart.toml"
+log = logging.getLogger(__name__)
+
+# Relative to the checkout (pyhil.resources.checkout).
+DEFAULT_SCENARIO = Path("scenarios") / "hil_regression.toml"
+FAULT_SCENARIO = Path("scenarios") / "faults" / "controller_restart.toml"
 # Fault verdicts read flags: in-process every task, over CAN from VCU_Status (100 ms).
 FLAG_DEPENDENT = {"fault_verdicts", "faults_pass"}
 COMMAND_CHECKS = ("reaction", "plant_torque_zero", "tolerated", "release", "drive_resumes")
@@ -206,10 +211,11 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     }
 
 
-def check_faults(bus: str, out: Path, path: Path = FAULT_SCENARIO, seconds: float = 25.0) -> dict:
+def check_faults(bus: str, out: Path, path: Path | None = None, seconds: float = 25.0) -> dict:
     """`bus`: socketcan:IFACE here (the tests use virtual:NAME). The first `seconds` of
-    the scenario: both restarts and the recovery after the first."""
-    sc = load_scenario(path)
+    the scenario: both restarts and the recovery after the first. `path`: default the
+    checkout's FAULT_SCENARIO."""
+    sc = load_scenario(path or checkout() / FAULT_SCENARIO)
     sc = replace(sc, cycle=sc.cycle.first(seconds))
     sim = Loop(sc, "sim").run(out / "faults_sim").summary
     hil = Loop(sc, bus).run(out / "faults").summary
@@ -461,9 +467,11 @@ def _port_link_down_and_removed(iface: str, program: Path) -> dict:
     }
 
 
-def check_port(iface: str, program: Path = VCU_PROGRAM, flood_s: float = 1.0) -> dict:
+def check_port(iface: str, program: Path | None = None, flood_s: float = 1.0) -> dict:
     """The Linux port's own defences on a real socket (issue 8: receive budget,
-    SO_RXQ_OVFL, IFF_UP, stop commands, socket errors)."""
+    SO_RXQ_OVFL, IFF_UP, stop commands, socket errors). `program`: default the host
+    build's vcu."""
+    program = program or vcu_program()
     out: dict = {}
     try:
         out["flood_and_stop"] = _port_flood_and_stop(iface, program, flood_s)
@@ -491,37 +499,45 @@ def write_report(out: Path, checks: dict) -> Path:
     return path
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--iface", default="vcan0")
-    ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "hil")
-    args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """`pyhil hil`'s options."""
+    ap.add_argument("--iface", default="vcan0", help="the SocketCAN interface (default vcan0)")
+    ap.add_argument("--scenario", type=Path, help="the lockstep scenario (default: the checkout's "
+                    f"{DEFAULT_SCENARIO})")
+    ap.add_argument("--out", type=Path, help="report directory (default: the checkout's results/hil)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`pyhil hil` (make hil): 0 when every check passes, 1 when one fails."""
+    root = checkout()
+    out = args.out or root / "results" / "hil"
+    scenario = args.scenario or root / DEFAULT_SCENARIO
+    out.mkdir(parents=True, exist_ok=True)
     try:
-        sc = load_scenario(args.scenario)
+        sc = load_scenario(scenario)
         checks = {"iface": args.iface, "scenario": sc.name}
-        print(f"hil: lockstep regression on {args.iface} ({sc.cycle.duration_s:.0f} simulated s) ...", flush=True)
-        checks["lockstep"] = check_lockstep(sc, args.iface, args.out)
-        print("hil: controller death ...", flush=True)
-        checks["controller_death"] = check_controller_death(sc, args.iface, args.out)
-        print("hil: realtime clock ...", flush=True)
+        log.info("lockstep regression on %s (%.0f simulated s) ...", args.iface, sc.cycle.duration_s)
+        checks["lockstep"] = check_lockstep(sc, args.iface, out)
+        log.info("controller death ...")
+        checks["controller_death"] = check_controller_death(sc, args.iface, out)
+        log.info("realtime clock ...")
         checks["realtime"] = check_realtime(args.iface)
-        print(f"hil: fault scenario {FAULT_SCENARIO.name} (controller restarts) ...", flush=True)
-        checks["faults"] = check_faults(f"socketcan:{args.iface}", args.out)
-        print("hil: the port on a real socket (flood, stop commands, link down) ...", flush=True)
+        log.info("fault scenario %s (controller restarts) ...", FAULT_SCENARIO.name)
+        checks["faults"] = check_faults(f"socketcan:{args.iface}", out)
+        log.info("the port on a real socket (flood, stop commands, link down) ...")
         checks["port"] = check_port(args.iface)
-    except (CanRigError, OSError, ValueError, subprocess.SubprocessError) as exc:
-        print(f"hil: error: {exc}", file=sys.stderr)
-        return 2
-    (args.out / "hil_checks.json").write_text(json.dumps(checks, indent=2) + "\n")
+    except (OSError, subprocess.SubprocessError) as exc:
+        # The regression drives sockets, processes and interfaces: their failures are
+        # the environment's (no vcan, no permission), reported as such.
+        raise UserError(f"hil: {exc}") from exc
+    (out / "hil_checks.json").write_text(json.dumps(checks, indent=2) + "\n")
     try:
         from pyhil.report.run import write_report as run_report
 
-        run_report(args.out / "lockstep")
-    except (OSError, ValueError) as exc:
-        print(f"hil: report: {exc}", file=sys.stderr)
-    report = write_report(args.out, checks)
+        run_report(out / "lockstep")
+    except UserError as exc:
+        log.warning("report: %s", exc)
+    report = write_report(out, checks)
     ok = all(checks[k]["pass"] for k in CHECKS)
     ls, rt, pf = checks["lockstep"], checks["realtime"], checks["port"]["flood_and_stop"]
     print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
@@ -537,7 +553,3 @@ def main(argv: list[str] | None = None) -> int:
           f"last AuxCmd work mode {pf.get('last_auxcmd', {}).get('work_mode')})")
     print(f"hil: report {report}")
     return 0 if ok else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

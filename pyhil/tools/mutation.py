@@ -1,6 +1,6 @@
 """Mutation testing of the strategy and the safety code: `make mutation` (issue 8).
 
-    python -m pyhil.tools.mutation [--files F ...] [--tests T ...] [--max N] [--list] [--out DIR]
+    pyhil mutation [--files F ...] [--tests T ...] [--max N] [--list] [--out DIR]
 
 1. The unmutated core is built with CMake (firmware/CMakeLists.txt, target `vcu`, in
    build/mutation/baseline) with compile_commands.json, so every mutant is compiled with
@@ -45,17 +45,19 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from pyhil.errors import UserError
+from pyhil.resources import checkout
 from pyhil.tools.cmutate import OPERATORS, CSyntaxError, Mutant, find_mutants
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = ROOT / "tools" / "mutation.toml"
-DEFAULT_WORK = ROOT / "build" / "mutation"
-DEFAULT_OUT = ROOT / "results" / "mutation"
+# Relative to the checkout (pyhil.resources.checkout).
+DEFAULT_CONFIG = Path("tools") / "mutation.toml"
+DEFAULT_WORK = Path("build") / "mutation"
+DEFAULT_OUT = Path("results") / "mutation"
 LIB_ENV = "PYHIL_LIBVCU"
 SCORED = ("killed", "timeout", "survived")
 
 
-class MutationError(RuntimeError):
+class MutationError(UserError):
     """The sweep cannot run (configuration, build or baseline problem)."""
 
 
@@ -74,10 +76,12 @@ class Config:
     skipped: tuple[str, ...] = ()  # listed in the config but absent from the tree
 
 
-def load_config(path: Path, root: Path = ROOT, files: Sequence[str] | None = None,
+def load_config(path: Path, root: Path | None = None, files: Sequence[str] | None = None,
                 tests: Sequence[str] | None = None) -> Config:
     """The config file, with --files / --tests overriding its lists. Files named on the
-    command line must exist; missing files of the config are skipped with a note."""
+    command line must exist; missing files of the config are skipped with a note.
+    `root`: the checkout (default: pyhil.resources.checkout())."""
+    root = root if root is not None else checkout()
     try:
         data = tomllib.loads(path.read_text())["mutation"]
     except FileNotFoundError as e:
@@ -242,14 +246,14 @@ def run_tests(argv: Sequence[str], library: Path, cwd: Path, timeout_s: float | 
 _FAIL_RE = re.compile(r"^(FAILED|ERROR) (.+?)(?: - .*)?$", re.M)
 
 
-def first_failure(output: str, cwd: Path | None = None, root: Path = ROOT) -> str:
+def first_failure(output: str, cwd: Path | None = None, root: Path | None = None) -> str:
     """The first failed or erroring test of a pytest -q -ra output, its path relative to
     `root` (pytest prints it relative to the directory it ran in, `cwd`)."""
     m = _FAIL_RE.search(output)
     if m:
         node = m.group(2).strip()
         path, sep, rest = node.partition("::")
-        if cwd is not None and path.endswith(".py"):
+        if cwd is not None and root is not None and path.endswith(".py"):
             p = (cwd / path).resolve()
             if p.is_relative_to(root):
                 path = p.relative_to(root).as_posix()
@@ -465,10 +469,9 @@ def _rel(p: Path, root: Path) -> str:
     return p.relative_to(root).as_posix() if p.is_relative_to(root) else str(p)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pyhil.tools.mutation", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="default: tools/mutation.toml")
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """`pyhil mutation`'s options."""
+    ap.add_argument("--config", type=Path, help="the mutation config (default: the checkout's tools/mutation.toml)")
     ap.add_argument("--files", nargs="+", help="core sources to mutate (names in the core dir or paths)")
     ap.add_argument("--tests", nargs="+", help="test files to run on each mutant")
     ap.add_argument("--operators", help=f"comma-separated subset of: {','.join(OPERATORS)}")
@@ -476,8 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--max", type=int, help="a deterministic sample of N mutants (seeded by --seed)")
     ap.add_argument("--seed", type=int, default=1, help="the sampling seed (default 1)")
     ap.add_argument("--list", action="store_true", help="print the mutants and exit")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="report dir (default results/mutation)")
-    ap.add_argument("--work-dir", type=Path, default=DEFAULT_WORK, help="builds (default build/mutation)")
+    ap.add_argument("--out", type=Path, help="report dir (default: the checkout's results/mutation)")
+    ap.add_argument("--work-dir", type=Path, help="builds (default: the checkout's build/mutation)")
     ap.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a LocalCluster)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="LocalCluster workers, one thread each (default: the number of cores)")
@@ -485,16 +488,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep each mutant's source, library and test dir")
     ap.add_argument("--fail-under", type=float, metavar="PCT", help="exit 1 if the score is below PCT")
     ap.add_argument("--quiet", "-q", action="store_true", help="print only survivors and the summary")
-    args = ap.parse_args(argv)
-    try:
-        return _run(args)
-    except MutationError as e:
-        print(f"mutation: {e}", file=sys.stderr)
-        return 2
 
 
-def _run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config, ROOT, args.files, args.tests)
+def run(args: argparse.Namespace) -> int:
+    """`pyhil mutation`: the sweep; exit 0, 1 below --fail-under, 130 when cut short."""
+    root = checkout()
+    config = args.config or root / DEFAULT_CONFIG
+    args.out = args.out or root / DEFAULT_OUT
+    args.work_dir = args.work_dir or root / DEFAULT_WORK
+    cfg = load_config(config, root, args.files, args.tests)
     if args.timeout_factor is not None:
         cfg = replace(cfg, timeout_factor=args.timeout_factor)
     for name in cfg.skipped:
@@ -522,7 +524,7 @@ def _run(args: argparse.Namespace) -> int:
 
     t_start = time.monotonic()
     work = args.work_dir.resolve()
-    print(f"mutation: building the unmutated core ({_rel(work / 'baseline', ROOT)})")
+    print(f"mutation: building the unmutated core ({_rel(work / 'baseline', root)})")
     recipe = cmake_recipe(cfg.root / "firmware", work / "baseline")
     for path in cfg.files:
         recipe.step_for(path)
@@ -530,7 +532,7 @@ def _run(args: argparse.Namespace) -> int:
     base_dir = work / "mutants" / "baseline"
     shutil.rmtree(work / "mutants", ignore_errors=True)
     base_dir.mkdir(parents=True)
-    print(f"mutation: the unmutated run: {' '.join(_rel(t, ROOT) for t in cfg.tests)}")
+    print(f"mutation: the unmutated run: {' '.join(_rel(t, root) for t in cfg.tests)}")
     base = run_tests(argv_tests, Path(recipe.library), base_dir, None)
     if base.returncode != 0:
         raise MutationError(f"the tests fail on the unmutated core (exit {base.returncode}); fix that "
@@ -540,7 +542,7 @@ def _run(args: argparse.Namespace) -> int:
           f"{len(planned)} of {total} mutants on "
           f"{args.scheduler or f'{args.workers} local Dask workers'}")
     jobs = [Job(p.mutant_id, p.mutant, str(p.source), p.mutant.apply(texts[p.source]), recipe, argv_tests,
-                timeout_s, str(work / "mutants" / f"{k:05d}"), str(ROOT), args.keep)
+                timeout_s, str(work / "mutants" / f"{k:05d}"), str(root), args.keep)
             for k, p in enumerate(planned)]
     by_id = {p.mutant_id: p for p in planned}
     done = 0
@@ -558,15 +560,15 @@ def _run(args: argparse.Namespace) -> int:
     wall = time.monotonic() - t_start
     summary = summarize(results)
     res_by_id = {r.mutant_id: r for r in results}
-    records = [mutant_record(p, res_by_id.get(p.mutant_id), texts[p.source], ROOT) for p in planned]
+    records = [mutant_record(p, res_by_id.get(p.mutant_id), texts[p.source], root) for p in planned]
     info = RunInfo(
         score=summary.score, counts=summary.counts, mutants_total=total, mutants_run=len(results),
-        complete=len(results) == len(planned), files=[_rel(f, ROOT) for f in cfg.files],
-        tests=[_rel(t, ROOT) for t in cfg.tests], skipped=list(cfg.skipped), operators=list(operators),
+        complete=len(results) == len(planned), files=[_rel(f, root) for f in cfg.files],
+        tests=[_rel(t, root) for t in cfg.tests], skipped=list(cfg.skipped), operators=list(operators),
         baseline_s=round(base.seconds, 2), timeout_s=round(timeout_s, 1), wall_s=round(wall, 1),
         workers=args.scheduler or f"{args.workers} local Dask workers",
-        command="python -m pyhil.tools.mutation " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
-        sources={_rel(f, ROOT): _digest(texts[f]) for f in cfg.files},
+        command="pyhil " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        sources={_rel(f, root): _digest(texts[f]) for f in cfg.files},
     )
     write_reports(args.out, info, records)
 
@@ -583,7 +585,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"\nmutation score {score_txt}: {c['killed']} killed + {c['timeout']} timeout of {valid} valid "
           f"mutants, {c['survived']} survived, {c['invalid']} invalid (do not compile), {c['error']} errors; "
           f"{len(results)} of {len(planned)} run ({total} in all); wall time {wall:.0f} s")
-    print(f"reports: {_rel(args.out / 'mutation.md', ROOT)}, {_rel(args.out / 'mutation.json', ROOT)}")
+    print(f"reports: {_rel(args.out / 'mutation.md', root)}, {_rel(args.out / 'mutation.json', root)}")
     if len(results) != len(planned):
         return 130
     if args.fail_under is not None and (summary.score or 0.0) * 100 < args.fail_under:
@@ -594,11 +596,3 @@ def _run(args: argparse.Namespace) -> int:
 
 def _digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-if __name__ == "__main__":
-    # Run main from the importable module, not from __main__, so that the Dask workers
-    # unpickle run_mutant and its arguments by reference to pyhil.tools.mutation.
-    from pyhil.tools.mutation import main as _main
-
-    raise SystemExit(_main())

@@ -1,0 +1,143 @@
+"""The `pyhil` command line: user errors in one line (exit 2), bugs with their
+traceback, argument checks, help on every argument, --version, no progress bar off a
+terminal."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import pyhil
+from pyhil import cli
+from pyhil.errors import UserError
+
+ROOT = Path(__file__).resolve().parent.parent
+SHORT = '[cycle]\nname = "ccbc"\nduration_s = 3\n[battery]\nsoc_initial_pct = 50\n'
+
+
+def pyhil_cmd(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pyhil", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def short_scenario(tmp_path: Path) -> Path:
+    p = tmp_path / "short.toml"
+    p.write_text(SHORT)
+    return p
+
+
+def test_a_user_error_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    def refuse(_path):
+        raise UserError("scenario.toml: field 'x' is wrong")
+
+    monkeypatch.setattr("pyhil.rig.scenario.load_scenario", refuse)
+    assert cli.main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err == "pyhil: error: scenario.toml: field 'x' is wrong\n"
+
+
+@pytest.mark.parametrize("exc", [ValueError("a bug"), OSError("a bug"), KeyError("a bug")])
+def test_a_bug_keeps_its_traceback(tmp_path, monkeypatch, exc):
+    """The CLI caught every ValueError and OSError as a user error, hiding bugs."""
+
+    def broken(_path):
+        raise exc
+
+    monkeypatch.setattr("pyhil.rig.scenario.load_scenario", broken)
+    with pytest.raises(type(exc)):
+        cli.main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")])
+
+
+def test_every_user_error_class_derives_from_user_error():
+    from pyhil.can.dbc import DbcError
+    from pyhil.can.transport import CanRigError, ControllerLostError
+    from pyhil.controller import BindingError
+    from pyhil.plant.maps import DataFileError
+    from pyhil.resources import ResourceError
+    from pyhil.rig.faultspec import FaultSpecError
+    from pyhil.rig.scenario import ScenarioError
+    from pyhil.rig.trace import TraceError
+    from pyhil.tools.golden import GoldenError
+    from pyhil.tools.mutation import MutationError
+
+    for cls in (DbcError, CanRigError, ControllerLostError, BindingError, DataFileError, ResourceError,
+                FaultSpecError, ScenarioError, TraceError, GoldenError, MutationError):
+        assert issubclass(cls, UserError), cls
+        assert not issubclass(cls, (ValueError, OSError)), f"{cls}: a user error, not a builtin error type"
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"pyhil {pyhil.__version__}"
+    assert pyhil.__version__ == "0.1.0", "the installed distribution's version (pyproject.toml)"
+
+
+@pytest.mark.parametrize("hz", ["0", "-5", "1000", "100.5", "fast", "nan"])
+def test_trace_rate_outside_its_range_is_refused(tmp_path, capsys, hz):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", str(short_scenario(tmp_path)), "--out", str(tmp_path / "o"), "--trace-hz", hz])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--trace-hz" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists(), "refused before anything is written"
+
+
+@pytest.mark.parametrize("hz", ["0.1", "10", "100"])
+def test_trace_rates_of_the_documented_range_are_taken(hz):
+    args = cli.build_parser().parse_args(["run", "s.toml", "--out", "o", "--trace-hz", hz])
+    assert args.trace_hz == float(hz)
+
+
+@pytest.mark.parametrize("n", ["0", "1", "-3"])
+def test_compare_needs_two_samples_at_least(tmp_path, capsys, n):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["compare", str(tmp_path), str(tmp_path), "--samples", n])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--samples" in err and "at least 2" in err and "Traceback" not in err
+
+
+def test_compare_of_a_folder_without_trace_is_a_user_error(tmp_path, capsys):
+    assert cli.main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pyhil: error: ") and "trace.csv" in err and err.count("\n") == 1
+
+
+def _actions(parser: argparse.ArgumentParser, where: str = "pyhil"):
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, p in a.choices.items():
+                yield from _actions(p, f"{where} {name}")
+        elif not isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+            yield where, a
+
+
+def test_every_argument_has_a_help_text():
+    missing = [f"{where} {a.option_strings or a.dest}" for where, a in _actions(cli.build_parser())
+               if not a.help or a.help == argparse.SUPPRESS]
+    assert missing == []
+
+
+def test_every_subcommand_has_a_help_line():
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    helps = {c.dest: c.help for c in sub._choices_actions}
+    assert set(helps) >= {"run", "compare", "demo", "faults", "busload", "hil", "golden", "bench", "mutation"}
+    assert all(helps.values())
+
+
+def test_no_progress_bar_when_stderr_is_not_a_terminal(tmp_path, lib):
+    r = pyhil_cmd("run", str(short_scenario(tmp_path)), "--out", str(tmp_path / "o"), "--no-report")
+    assert r.returncode == 0, r.stderr
+    assert "sim-s" not in r.stderr and "\r" not in r.stderr, "tqdm's bar goes to stderr only on a terminal"
+    assert "km" in r.stdout
+
+
+def test_tools_are_subcommands():
+    for name in ("hil", "golden", "bench", "mutation"):
+        r = pyhil_cmd(name, "--help")
+        assert r.returncode == 0 and r.stdout.startswith(f"usage: pyhil {name}"), r.stderr
