@@ -15,7 +15,7 @@ class Bench:
 
     def __init__(self, lib, soc=50.0, v=50.0, acc=30.0, brk=0.0) -> None:
         self.vcu = Vcu(lib)
-        self.codec = FrameCodec()
+        self.codec = FrameCodec(out_of_range="allow")  # broken sensors on purpose
         self.t_ms = 0
         self.drop: set[str] = set()
         self.override: dict[str, dict[str, float]] = {}

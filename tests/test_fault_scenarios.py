@@ -70,7 +70,7 @@ def test_every_kind_has_a_scenario():
 
 
 VIRTUAL = ["silence_tmc", "controller_stop", "rig_restart", "counter_jump"]  # restarts: the hil test below
-FLAG_DEPENDENT = {"fault_verdicts", "faults_pass", "wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct",
+FLAG_DEPENDENT = {"fault_verdicts", "faults_pass", "wall_s", "bus", "files", "bus_load_avg_pct", "bus_load_peak_pct",
                   "controller_report", "error_frames"}
 
 

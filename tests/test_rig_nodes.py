@@ -10,11 +10,12 @@ from pathlib import Path
 
 import pytest
 
+from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID
 from pyhil.can.e2e import seal
 from pyhil.can.transport import CanRigError, CanTransport, ControllerLostError, VirtualController
 from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands
-from pyhil.rig.actuators import AUXCMD_ID, PTCMD_ID, ActuatorNodes, CommandRx
+from pyhil.rig.actuators import ActuatorNodes, CommandRx
 from pyhil.rig.cycles import Cycle
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
@@ -105,7 +106,7 @@ def test_in_process_controller_stopped_nodes_zero_within_timeout(tmp_path, lib):
                                                "torque_again_s": None}
     assert loop.plant.tm_trq_Nm == loop.plant.isg_trq_Nm == loop.plant.eng_trq_Nm == 0.0
     # Pulling away, the last brake request was none: the brake stays there, the bus coasts.
-    assert loop.plant.brk_Nm == loop.simbus.nodes.held.brk_wheel_Nm == 0.0
+    assert loop.plant.brk_Nm == loop.nodes.actuators.held.brk_wheel_Nm == 0.0
 
 
 def test_virtual_controller_thread_stopped_nodes_zero_within_timeout(tmp_path, lib):

@@ -4,23 +4,27 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from pyhil.can.transport import CanRigError
+from pyhil.controller import EnergyMode, WorkMode
 from pyhil.report.compare import compare
 from pyhil.report.run import write_report
 from pyhil.rig.cycles import Cycle, load_cycle
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
-from pyhil.rig.trace import TRACE_FIELDS
+from pyhil.rig.trace import TRACE_FIELDS, read_trace
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_KEYS = {"distance_km", "fuel_L", "fuel_L_per_100km", "elec_kWh", "elec_kWh_per_100km", "soc_initial_pct",
                 "soc_final_pct", "soc_min_pct", "soc_max_pct", "mode_switches", "v_err_max_kmh", "v_err_rms_kmh",
                 "engine_on_s", "engine_points_in_optimal_area_pct", "bus_load_avg_pct", "bus_load_peak_pct",
-                "error_frames", "sim_s", "wall_s", "complete"}
+                "error_frames", "range_errors", "files", "sim_s", "wall_s", "complete"}
 
 
 def short(seconds: float = 300.0):
@@ -92,3 +96,89 @@ def test_runs_are_deterministic(tmp_path, lib, runs):
     a = {k: v for k, v in res.summary.items() if k != "wall_s"}
     b = {k: v for k, v in runs["sim"][1].summary.items() if k != "wall_s"}
     assert a == b
+
+
+def test_trace_format(runs):
+    """LF line ends, both modes as names, the first row the initial state at t = 0 s
+    (before the first step), a row at t the state at t."""
+    for bus, (d, res) in runs.items():
+        data = (d / "trace.csv").read_bytes()
+        assert b"\r" not in data, "LF line ends"
+        rows = list(csv.DictReader(data.decode().splitlines()))
+        first = rows[0]
+        assert first["t_s"] == "0.00"
+        assert float(first["v_kmh"]) == 0.0 and float(first["fuel_L_cum"]) == 0.0
+        assert float(first["elec_kWh_cum"]) == 0.0 and float(first["acc_pedal"]) == 0.0
+        assert float(first["soc_pct"]) == res.summary["soc_initial_pct"], "the scenario's initial SoC"
+        assert (first["energy_mode"], first["work_mode"]) == ("EV", "SAFE"), "before the controller's first step"
+        assert [float(r["t_s"]) for r in rows[:50]] == pytest.approx([k / 10 for k in range(50)]), f"{bus}: 10 Hz from 0"
+        names = {r["work_mode"] for r in rows}
+        assert names <= {m.name for m in WorkMode} and "PURE_ELECTRIC" in names
+        assert {r["energy_mode"] for r in rows} <= {m.name for m in EnergyMode}
+
+
+def test_trace_reads_back_with_names(runs):
+    tr = read_trace(runs["ideal"][0] / "trace.csv")
+    assert tr["work_mode"][0] == "SAFE" and tr["energy_mode"][0] == "EV"
+    assert tr["t_s"][0] == 0.0 and tr["t_s"][1] == pytest.approx(0.1)
+
+
+def test_trace_with_a_utf8_bom_reads(tmp_path, runs):
+    bom = tmp_path / "trace.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + (runs["ideal"][0] / "trace.csv").read_bytes())
+    assert read_trace(bom)["t_s"][0] == 0.0
+
+
+def test_an_ideal_run_after_a_sim_run_reports_no_bus(tmp_path, lib):
+    """The ideal run's report picked up the earlier sim run's bus_stats.json."""
+    sc = short(10.0)
+    Loop(sc, "sim", lib=lib).run(tmp_path)
+    write_report(tmp_path)
+    assert (tmp_path / "bus_stats.json").is_file() and (tmp_path / "bus_load.png").is_file()
+    res = Loop(sc, "ideal", lib=lib).run(tmp_path)
+    assert not (tmp_path / "bus_stats.json").exists(), "the earlier run's bus statistics are gone"
+    assert not (tmp_path / "report.md").exists(), "so is its report"
+    text = write_report(tmp_path).read_text()
+    assert "ideal bus" in text and "Bus statistics" not in text and "bus_load.png" not in text
+    assert not (tmp_path / "bus_load.png").exists()
+    assert res.summary["files"] == ["trace.csv", "summary.json"]
+
+
+def test_a_report_uses_only_files_its_run_wrote(tmp_path, lib):
+    """Even a bus_stats.json put there by hand is not the ideal run's."""
+    Loop(short(5.0), "ideal", lib=lib).run(tmp_path)
+    (tmp_path / "bus_stats.json").write_text('{"load_avg_pct": 99}')
+    assert "Bus statistics" not in write_report(tmp_path).read_text()
+
+
+def test_a_failed_bus_open_writes_nothing(tmp_path):
+    """`--bus nosuch:chan` left a header-only trace.csv; the message names the valid
+    python-can interfaces."""
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(ROOT / "scenarios" / "demo_short.toml"),
+                        "--bus", "nosuch:chan", "--out", str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and "nosuch" in r.stderr
+    assert "valid interfaces:" in r.stderr and "socketcan" in r.stderr and "virtual" in r.stderr
+    assert not out.exists()
+
+
+def test_a_bus_that_fails_to_open_leaves_the_folder_alone(tmp_path, lib):
+    """The interface exists in python-can but not here (no such SocketCAN device, or no
+    SocketCAN at all): the run stops before writing anything."""
+    out = tmp_path / "out"
+    with pytest.raises(CanRigError):
+        Loop(short(5.0), "socketcan:nosuchcan0", lib=lib).run(out)
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_range_errors_are_in_the_summary(tmp_path, lib):
+    loop = Loop(short(2.0), "sim", lib=lib)
+    loop.plant.battery.soc = 2.5  # a BMS reading 250 %
+    s = loop.run(tmp_path).summary
+    stats = json.loads((tmp_path / "bus_stats.json").read_text())
+    assert s["range_errors"] == stats["range_errors"] > 0
+    assert "BMS_Status.soc_c01pct" in stats["range_errors_by_signal"]
+    assert "range (sent saturated)" in write_report(tmp_path).read_text()
+    ideal = Loop(short(2.0), "ideal", lib=lib).run(tmp_path / "i").summary
+    assert ideal["range_errors"] is None, "no frames on the ideal bus"

@@ -87,3 +87,12 @@ def test_cli_reports_bad_scenario_without_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(tmp_path / "none.toml"), "--out", "x"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_files_with_a_utf8_bom_load(tmp_path):
+    """Spreadsheets and Windows editors write a byte-order mark; it was refused."""
+    (tmp_path / "c.csv").write_bytes(b"\xef\xbb\xbftime_s,speed_kmh\r\n0,0\r\n1,10\r\n2,0\r\n")
+    assert load_cycle(tmp_path / "c.csv").duration_s == 2.0
+    p = tmp_path / "s.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + b'[cycle]\npath = "c.csv"\n[battery]\nsoc_initial_pct = 40\n')
+    assert load_scenario(p).soc_initial_pct == 40.0

@@ -12,6 +12,11 @@ from pyhil.resources import dbc_path
 
 DEFAULT_DBC = dbc_path()  # package data: the one copy of the DBC
 
+# The identifiers the rig's code names (a test checks them against the DBC).
+SYNC_ID = 0x050  # RIG_Sync
+PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300  # VCU_PtCmd, VCU_AuxCmd, VCU_Status
+VCU_IDS = frozenset((PTCMD_ID, AUXCMD_ID, STATUS_ID))  # what the rig takes from the controller
+
 COUNTER = "alive_counter"
 CHECKSUM = "checksum"
 

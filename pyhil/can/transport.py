@@ -35,14 +35,11 @@ from pathlib import Path
 import can
 
 from pyhil.can.busstats import BusStats
-from pyhil.can.dbc import load_dbc
+from pyhil.can.dbc import AUXCMD_ID, SYNC_ID, VCU_IDS, load_dbc
 from pyhil.controller import Vcu
 from pyhil.errors import UserError
 from pyhil.resources import program
 
-SYNC_ID = 0x050
-PTCMD_ID, AUXCMD_ID, STATUS_ID = 0x100, 0x101, 0x300
-VCU_IDS = {PTCMD_ID, AUXCMD_ID, STATUS_ID}
 REPLY_TIMEOUT_S = 10.0  # how long a live controller may take to answer one step (or to start)
 POLL_S = 0.01  # receive slice; the controller's process is checked between slices
 
@@ -176,17 +173,24 @@ class CanTransport:
         self.proc: subprocess.Popen | None = None
         self.node: VirtualController | None = None
         self.inject = inject  # optional callable(step) -> frames to add (fault tests)
-        if self.interface == "virtual":
-            self._start_node()
-        elif self.interface == "socketcan" and not attach:
-            self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
-        self.bus = open_bus(self.interface, self.channel, self.bitrate)
-        self.monitor = open_bus(self.interface, self.channel, self.bitrate)
+        self.bus = self.monitor = None
+        self.loggers: list = []
+        self._sync_step = -1
+        self.replies_seen = 0
+        try:
+            self.bus = open_bus(self.interface, self.channel, self.bitrate)
+            self.monitor = open_bus(self.interface, self.channel, self.bitrate)
+            if self.interface == "virtual":
+                self._start_node()
+            elif self.interface == "socketcan" and not attach:
+                self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
+        except BaseException:
+            self.close()  # what was opened or started, before the error goes on
+            raise
+        # Connected: only now the frame logs (a failed open leaves no files).
         out_dir.mkdir(parents=True, exist_ok=True)
         self.log_paths = [out_dir / "frames.blf", out_dir / "frames.log"]
         self.loggers = [can.BLFWriter(str(self.log_paths[0])), can.CanutilsLogWriter(str(self.log_paths[1]), channel=self.channel)]
-        self._sync_step = -1
-        self.replies_seen = 0
 
     def _start_node(self) -> None:
         self.node = VirtualController(open_bus("virtual", self.channel, self.bitrate, receive_own_messages=False))
@@ -213,6 +217,17 @@ class CanTransport:
             raise CanRigError(f"{self.interface}:{self.channel}: controller faults need a controller the rig "
                               "starts itself (socketcan without --attach, or virtual)")
         self.down = True
+
+    reads_flags = False  # the controller's flags come in VCU_Status
+
+    def fault_flags(self) -> None:
+        """Over CAN the flags come in VCU_Status only (the rig's nodes decode it)."""
+        return None
+
+    def controller_reset(self) -> None:
+        """A controller reset: stopped and started afresh."""
+        self.controller_down()
+        self.controller_up()
 
     def controller_up(self) -> None:
         """Start a fresh controller (vcu_init): a new process, or a new virtual node."""
@@ -307,10 +322,12 @@ class CanTransport:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.communicate()
-        with contextlib.suppress(can.CanError):
-            self._drain_monitor()
+        if self.monitor is not None:
+            with contextlib.suppress(can.CanError):
+                self._drain_monitor()
         for log in self.loggers:
             log.stop()
         for b in (self.bus, self.monitor):
-            b.shutdown()
+            if b is not None:
+                b.shutdown()
         return (report or b"").decode(errors="replace").strip()

@@ -132,8 +132,11 @@ class RawFrame(C.Structure):
 _FRAME = struct.Struct("<HB8sx")
 
 
-def _clip(x: float, lo: int, hi: int) -> int:
-    return lo if x < lo else hi if x > hi else int(round(x))
+U16, I16_MIN, I16_MAX = 0xFFFF, -32768, 32767
+
+
+def _sat(v: int, lo: int, hi: int) -> int:
+    return lo if v < lo else hi if v > hi else v
 
 
 @dataclass
@@ -163,31 +166,59 @@ class Inputs:
     eng_trq_act_Nm: float | None = None
 
     def to_raw(self, raw: RawInputs | None = None) -> RawInputs:
+        """The fixed-point inputs: each value rounded to its unit (the field's name
+        says it: pml 0.1 %, c01kmh 0.01 km/h, dNm 0.1 Nm, c01pct 0.01 %, hW 0.1 kW) and
+        saturated to its C type. (Written out, not table-driven: the rig calls it every
+        step.)"""
         r = raw if raw is not None else RawInputs()
         r.valid = self.valid & 0xFFFF
-        r.acc_pedal_pml = _clip(self.acc_pedal_pct * 10, 0, 0xFFFF)
-        r.brk_pedal_pml = _clip(self.brk_pedal_pct * 10, 0, 0xFFFF)
+        v = round(self.acc_pedal_pct * 10)
+        r.acc_pedal_pml = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.brk_pedal_pct * 10)
+        r.brk_pedal_pml = v if 0 <= v <= U16 else _sat(v, 0, U16)
         r.charge_event = 1 if self.charge_event else 0
-        r.veh_spd_c01kmh = _clip(self.veh_spd_kmh * 100, 0, 0xFFFF)
-        r.tm_spd_rpm = _clip(self.tm_spd_rpm, -32768, 32767)
-        r.eng_spd_rpm = _clip(self.eng_spd_rpm or 0.0, -32768, 32767)
-        r.tm_trq_mot_max_dNm = _clip(self.tm_trq_mot_max_Nm * 10, 0, 0xFFFF)
-        r.tm_trq_gen_max_dNm = _clip(self.tm_trq_gen_max_Nm * 10, 0, 0xFFFF)
-        r.isg_trq_mot_max_dNm = _clip(self.isg_trq_mot_max_Nm * 10, 0, 0xFFFF)
-        r.isg_trq_gen_max_dNm = _clip(self.isg_trq_gen_max_Nm * 10, 0, 0xFFFF)
-        r.soc_c01pct = _clip(self.soc_pct * 100, 0, 0xFFFF)
-        r.p_dis_max_hW = _clip(self.p_dis_max_kW * 10, 0, 0xFFFF)
-        r.p_chg_max_hW = _clip(self.p_chg_max_kW * 10, 0, 0xFFFF)
-        for name in ("tm", "isg", "eng"):
-            act = getattr(self, f"{name}_trq_act_Nm")
-            if act is not None:
-                setattr(r, f"{name}_trq_act_dNm", _clip(act * 10, -32768, 32767))
+        v = round(self.veh_spd_kmh * 100)
+        r.veh_spd_c01kmh = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.tm_spd_rpm)
+        r.tm_spd_rpm = v if I16_MIN <= v <= I16_MAX else _sat(v, I16_MIN, I16_MAX)
+        v = round(self.eng_spd_rpm or 0.0)
+        r.eng_spd_rpm = v if I16_MIN <= v <= I16_MAX else _sat(v, I16_MIN, I16_MAX)
+        v = round(self.tm_trq_mot_max_Nm * 10)
+        r.tm_trq_mot_max_dNm = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.tm_trq_gen_max_Nm * 10)
+        r.tm_trq_gen_max_dNm = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.isg_trq_mot_max_Nm * 10)
+        r.isg_trq_mot_max_dNm = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.isg_trq_gen_max_Nm * 10)
+        r.isg_trq_gen_max_dNm = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.soc_pct * 100)
+        r.soc_c01pct = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.p_dis_max_kW * 10)
+        r.p_dis_max_hW = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        v = round(self.p_chg_max_kW * 10)
+        r.p_chg_max_hW = v if 0 <= v <= U16 else _sat(v, 0, U16)
+        act = self.tm_trq_act_Nm
+        if act is not None:
+            r.tm_trq_act_dNm = _sat(round(act * 10), I16_MIN, I16_MAX)
+        act = self.isg_trq_act_Nm
+        if act is not None:
+            r.isg_trq_act_dNm = _sat(round(act * 10), I16_MIN, I16_MAX)
+        act = self.eng_trq_act_Nm
+        if act is not None:
+            r.eng_trq_act_dNm = _sat(round(act * 10), I16_MIN, I16_MAX)
         return r
 
 
-@dataclass(frozen=True)
+_ENERGY = {m.value: m for m in EnergyMode}
+_WORK = {m.value: m for m in WorkMode}
+_SERIES = {m.value: m for m in SeriesSub}
+
+
+@dataclass(slots=True)
 class Outputs:
-    """Controller commands in physical units (torques signed, motoring positive)."""
+    """Controller commands in physical units (torques signed, motoring positive): a
+    snapshot of one step's outputs. (Not frozen: a frozen dataclass costs six times as
+    much to make, and the rig makes one every step.)"""
 
     tm_trq_Nm: float
     isg_trq_Nm: float
@@ -205,21 +236,12 @@ class Outputs:
 
     @classmethod
     def from_raw(cls, r: RawOutputs) -> Outputs:
-        return cls(
-            tm_trq_Nm=r.tm_trq_dNm / 10,
-            isg_trq_Nm=r.isg_trq_dNm / 10,
-            eng_trq_Nm=r.eng_trq_dNm / 10,
-            eng_spd_req_rpm=r.eng_spd_req_rpm,
-            brk_fric_wheel_Nm=r.brk_fric_daNm * 10.0,
-            eng_on=bool(r.eng_on),
-            clutch_closed=bool(r.clutch_closed),
-            energy_mode=EnergyMode(r.energy_mode),
-            work_mode=WorkMode(r.work_mode),
-            series_sub=SeriesSub(r.series_sub),
-            fault_flags=r.fault_flags,
-            soc_used_pct=r.soc_used_c01pct / 100,
-            td_Nm=r.td_dNm / 10,
-        )
+        em, wm, ss = _ENERGY.get(r.energy_mode), _WORK.get(r.work_mode), _SERIES.get(r.series_sub)
+        if em is None or wm is None or ss is None:  # not a mode of this binding: ValueError names it
+            em, wm, ss = EnergyMode(r.energy_mode), WorkMode(r.work_mode), SeriesSub(r.series_sub)
+        return cls(r.tm_trq_dNm / 10, r.isg_trq_dNm / 10, r.eng_trq_dNm / 10, r.eng_spd_req_rpm,
+                   r.brk_fric_daNm * 10.0, bool(r.eng_on), bool(r.clutch_closed), em, wm, ss, r.fault_flags,
+                   r.soc_used_c01pct / 100, r.td_dNm / 10)
 
 
 def raw_fields(s: C.Structure) -> dict[str, int]:

@@ -32,7 +32,7 @@ def read_csv_columns(
     if not path.is_file():
         raise DataFileError(f"{path}: file not found")
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # a BOM (spreadsheet exports) is skipped
             reader = csv.DictReader(fh)
             header = reader.fieldnames or []
             missing = [c for c in columns + optional if c not in header]

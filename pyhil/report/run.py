@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from pyhil.design import optimal_area
+from pyhil.errors import UserError
 from pyhil.plant.maps import load_engine
 from pyhil.plant.params import Params
 from pyhil.report.faults import markdown as fault_markdown
@@ -20,7 +21,7 @@ from pyhil.rig.trace import read_trace
 MODE_LEVEL = {"EV": 1, "CS": 2, "CD": 3}  # the paper's Fig. 18 numbering
 # Summary entries with sections of their own rather than a table row.
 STRUCTURED = {"mode_switches", "safety_violations_by_rule", "safety_first_violations", "fault_verdicts",
-              "controller_lost"}
+              "controller_lost", "files"}
 
 
 def _save(fig, path: Path) -> str:
@@ -100,9 +101,15 @@ def make_plots(out_dir: Path, tr: dict[str, np.ndarray], bus: dict | None) -> li
 
 
 def write_report(out_dir: Path) -> Path:
-    summary = json.loads((out_dir / "summary.json").read_text())
+    summary_path = out_dir / "summary.json"
+    if not summary_path.is_file():
+        raise UserError(f"{summary_path}: no summary (write one with `pyhil run`)")
+    summary = json.loads(summary_path.read_text())
+    # Only what this run wrote: a bus_stats.json of an earlier run in the same folder
+    # is not this run's (the runner removes it; an old summary has no `files`).
     bus_path = out_dir / "bus_stats.json"
-    bus = json.loads(bus_path.read_text()) if bus_path.is_file() else None
+    ours = summary.get("files", ())
+    bus = json.loads(bus_path.read_text()) if "bus_stats.json" in ours and bus_path.is_file() else None
     figs = make_plots(out_dir, read_trace(out_dir / "trace.csv"), bus)
     lines = [f"# Run report: {summary['scenario']} ({summary['bus']} bus)", ""]
     if not summary.get("complete", False):
@@ -120,7 +127,9 @@ def write_report(out_dir: Path) -> Path:
     if bus:
         lines += ["", "## Bus statistics", "",
                   f"{bus['frames_per_s_avg']:.0f} frames/s, load avg {bus['load_avg_pct']} %, "
-                  f"peak {bus['load_peak_pct']} %, error frames {bus['error_frames']}.", "",
+                  f"peak {bus['load_peak_pct']} %, error frames {bus['error_frames']}, values outside their "
+                  f"signal's range (sent saturated) {bus.get('range_errors', 0)}"
+                  + "".join(f"; {k} {v}" for k, v in bus.get("range_errors_by_signal", {}).items()) + ".", "",
                   "| ID | message | DBC cycle [ms] | mean | std | min | max |", "|---|---|---|---|---|---|---|"]
         for fid, s in bus["per_id"].items():
             lines.append(f"| {fid} | {s['name']} | {s['dbc_cycle_ms']} | {s['mean_ms']} | {s['std_ms']} | "

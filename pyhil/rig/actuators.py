@@ -21,10 +21,11 @@ slot; at age >= timeout the nodes act on zero.
 
 from __future__ import annotations
 
+from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID
 from pyhil.can.e2e import crc8_j1850
 from pyhil.plant.powertrain import Commands
+from pyhil.rig.io import actuate_frame
 
-PTCMD_ID, AUXCMD_ID = 0x100, 0x101
 COMMAND_DLC = 8
 STEP_MS = 10
 
@@ -91,9 +92,7 @@ class ActuatorNodes:
         """A VCU_PtCmd seen in slot k, `d` its decoded signals. True if taken."""
         if self.off or not self.pt.accept(data, resync=self.timed_out):
             return False
-        h = self.held
-        h.tm_trq_Nm, h.isg_trq_Nm, h.eng_trq_Nm = d["tm_trq_req_dNm"], d["isg_trq_req_dNm"], d["eng_trq_req_dNm"]
-        h.eng_on, h.clutch = bool(d["eng_on_req"]), bool(d["clutch_req"])
+        actuate_frame("VCU_PtCmd", d, self.held)
         self._pt_slot = k
         return True
 
@@ -103,8 +102,7 @@ class ActuatorNodes:
         if self.off or not self.aux.accept(data, resync=resync):
             return False
         self._aux_slot = k
-        self.held.brk_wheel_Nm = d["brk_fric_req_daNm"]
-        self.held.eng_spd_req_rpm = d["eng_spd_req_rpm"]
+        actuate_frame("VCU_AuxCmd", d, self.held)
         return True
 
     def restart(self) -> None:

@@ -1,14 +1,23 @@
-"""Closed-loop runs: driver + plant + controller, over the `ideal` or the `sim` bus.
+"""Closed-loop runs: driver + plant + controller, over the `ideal` bus, the `sim` bus or
+a python-can interface.
 
 ideal: signals go straight into the controller's step function and its commands act
        in the same step (the paper's "Simulink only" case).
 sim:   every signal travels in its DBC frame at its DBC cycle time (quantised, sampled
        and held), into the controller's frame-level API; the commands come back in the
-       controller's frames and act from the next 10 ms step (pyhil.simbus).
+       controller's frames and act from the next 10 ms step (pyhil.rig.nodes over
+       pyhil.can.simbus; a python-can interface: over pyhil.can.transport).
+Every bus reads the plant and drives it through the same mapping (pyhil.rig.io).
 
-Every run is watched by the independent safety monitor (pyhil.safety_monitor): the
+Every run is watched by the independent safety monitor (pyhil.rig.safety_monitor): the
 summary's `safety_violations` counts what it found. A scenario's [[fault]] tables need
-a bus (sim or CAN); their verdicts go to `fault_verdicts` (pyhil.faultcheck).
+a bus (sim or CAN); their verdicts go to `fault_verdicts` (pyhil.rig.faultcheck).
+
+Outputs (in `out_dir`): trace.csv (pyhil.rig.trace), summary.json, and for a bus run
+bus_stats.json (for a CAN run also frames.blf and frames.log). What an earlier run left
+in the same directory is removed first, so that nothing there belongs to another run;
+summary.json's `files` lists this run's. A bus that cannot be opened fails the run
+before anything is written.
 
 When the controller dies during a CAN run, the rig runs on for the actuator nodes'
 command timeout and a little more, so that trace and summary show the nodes zeroing
@@ -17,6 +26,7 @@ their torque (`controller_lost`), then stops with the error.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -28,7 +38,7 @@ import numpy as np
 
 from pyhil.can.dbc import load_dbc
 from pyhil.can.transport import CanRigError, parse_bus
-from pyhil.controller import EnergyMode, RawInputs, Vcu, load_library
+from pyhil.controller import EnergyMode, RawInputs, Vcu, WorkMode, load_library
 from pyhil.design import optimal_area
 from pyhil.errors import UserError
 from pyhil.plant.driver import PiDriver
@@ -36,12 +46,17 @@ from pyhil.plant.interp import Lut1
 from pyhil.plant.maps import load_engine
 from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands, Plant
+from pyhil.rig.io import Readings, actuate, read_sensors
 from pyhil.rig.safety_monitor import BusView, CommandSample, SafetyLimits, SafetyMonitor
 from pyhil.rig.scenario import BUS_MODES, Scenario
 from pyhil.rig.trace import TraceWriter
 
 DT_S = 0.01
 COAST_EXTRA_STEPS = 3  # after a controller death: the command timeout, then this many steps
+# Every file a run or its report may write (pyhil.report.run writes the report's).
+RUN_FILES = ("summary.json", "trace.csv", "bus_stats.json", "frames.blf", "frames.log")
+REPORT_FILES = ("report.md", "velocity.png", "power.png", "torques.png", "soc_mode.png", "engine_points.png",
+                "consumption.png", "bus_load.png")
 
 
 @dataclass
@@ -58,21 +73,22 @@ def check_bus(bus: str) -> None:
 
 
 class Loop:
-    """One run. `bus` is "ideal" or "sim"."""
+    """One run over `bus`."""
 
     def __init__(self, scenario: Scenario, bus: str, params: Params | None = None, lib=None,
                  attach: bool = False, inject=None) -> None:
-        """`bus`: "ideal", "sim", or a python-can INTERFACE:CHANNEL[@BITRATE] (pyhil.canrig);
-        `attach`: use a controller already on that bus; `inject(step)`: extra frames to
-        put on a real bus each step (fault tests)."""
+        """`bus`: "ideal", "sim", or a python-can INTERFACE:CHANNEL[@BITRATE]
+        (pyhil.can.transport); `attach`: use a controller already on that bus;
+        `inject(step)`: extra frames to put on a real bus each step (fault tests)."""
+        check_bus(bus)
         self.sc = scenario
         self.bus = bus
         if scenario.faults and bus == "ideal":
             raise UserError(f"scenario {scenario.name} injects faults into frames: run it on a bus "
-                             "(--bus sim, or a CAN interface such as virtual:rig)")
+                            "(--bus sim, or a CAN interface such as virtual:rig)")
         self.attach, self.inject = attach, inject
-        self.transport = None  # the python-can transport while a CAN run is on
-        self.simbus = None  # the rig's nodes (bus runs), once a run has started
+        self.transport = None  # the bus's transport (sim or python-can), once a run has started
+        self.nodes = None  # the rig's nodes (bus runs), once a run has started
         self.params = params or Params()
         self.plant = Plant(self.params, scenario.mass_kg, scenario.grade_pct,
                            scenario.soc_initial_pct / 100.0, scenario.capacity_Ah)
@@ -91,51 +107,59 @@ class Loop:
         self.te_max = Lut1(area.speed_rpm, area.te_max_Nm)
         self.area = area
 
-    def sensors(self, acc: float, raw: RawInputs) -> None:
-        """What the controller reads (ideal bus): exact values in its fixed-point units."""
-        p = self.plant
-        n = p.body.shaft_rpm()
-        raw.acc_pedal_pml = int(acc * 1000.0 + 0.5) if acc > 0.0 else 0
-        raw.brk_pedal_pml = int(-acc * 1000.0 + 0.5) if acc < 0.0 else 0
-        raw.veh_spd_c01kmh = int(p.body.v_mps * 360.0 + 0.5)
-        raw.tm_spd_rpm = int(n + 0.5)
-        raw.eng_spd_rpm = int(p.eng_spd_rpm + 0.5)
-        # What the machines deliver (last step), for the controller's torque monitoring.
-        raw.tm_trq_act_dNm = int(round(p.tm_trq_Nm * 10.0))
-        raw.isg_trq_act_dNm = int(round(p.isg_trq_Nm * 10.0))
-        raw.eng_trq_act_dNm = int(round(p.eng_trq_Nm * 10.0))
-        raw.tm_trq_mot_max_dNm = raw.tm_trq_gen_max_dNm = int(p.tm.max_torque_Nm(n) * 10.0)
-        raw.isg_trq_mot_max_dNm = raw.isg_trq_gen_max_dNm = int(p.isg.max_torque_Nm(p.eng_spd_rpm) * 10.0)
-        soc = int(p.battery.soc * 10000.0 + 0.5)
-        raw.soc_c01pct = 0 if soc < 0 else 10000 if soc > 10000 else soc
-        p_dis, p_chg = p.battery.power_limits_W()
-        raw.p_dis_max_hW = min(65535, int(p_dis * 0.01))
-        raw.p_chg_max_hW = min(65535, int(p_chg * 0.01))
+    def _open_bus(self, out_dir: Path):
+        """The transport and the rig's nodes (None, None for the ideal bus). A python-can
+        bus is opened here, so a failure leaves `out_dir` untouched."""
+        if self.bus == "ideal":
+            return None, None
+        from pyhil.rig.nodes import RigNodes
+
+        if self.bus == "sim":
+            from pyhil.can.simbus import SimBus
+
+            db = load_dbc()
+            transport = SimBus(self.vcu, db)
+        else:
+            from pyhil.can.transport import CanTransport
+
+            transport = CanTransport(self.bus, out_dir, attach=self.attach, inject=self.inject)
+            db = transport.db
+        try:
+            nodes = RigNodes(self.plant, transport, db, faults=self.sc.faults, calib=self.vcu.calib)
+        except BaseException:
+            transport.close()
+            raise
+        return transport, nodes
 
     def run(self, out_dir: Path, progress: Callable[[float], None] | None = None,
             on_inputs: Callable[[RawInputs], None] | None = None) -> RunResult:
         """`on_inputs` sees the controller's inputs of every step (ideal bus only): the
-        golden vectors of pyhil.golden are recorded through it."""
-        out_dir.mkdir(parents=True, exist_ok=True)
-        trace = TraceWriter(out_dir / "trace.csv")
+        golden vectors of pyhil.tools.golden are recorded through it."""
+        transport, nodes = self._open_bus(out_dir)
+        self.transport, self.nodes = transport, nodes
+        can_run = transport is not None and nodes is not None and self.bus != "sim"
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            written = ["trace.csv", "summary.json"]
+            if nodes is not None:
+                written.append("bus_stats.json")
+            if can_run:
+                written += ["frames.blf", "frames.log"]
+            for name in (*RUN_FILES, *REPORT_FILES):
+                if name not in written or name not in RUN_FILES:  # an earlier run's
+                    with contextlib.suppress(FileNotFoundError):
+                        (out_dir / name).unlink()
+            trace = TraceWriter(out_dir / "trace.csv")
+        except BaseException:
+            if transport is not None:
+                transport.close()
+            raise
         p, drv, vcu = self.plant, self.driver, self.vcu
-        raw = RawInputs()
-        raw.valid = 0x1FF
+        readings = Readings()
         cmd = Commands()
-        simbus = None
-        transport = None
         monitor = view = None
-        if self.bus != "ideal":
-            from pyhil.rig.nodes import SimBus
-
-            if self.bus != "sim":
-                from pyhil.can.transport import CanTransport
-
-                transport = CanTransport(self.bus, out_dir, attach=self.attach, inject=self.inject)
-                self.transport = transport
-            simbus = SimBus(self.vcu, self.plant, transport=transport, faults=self.sc.faults)
-            self.simbus = simbus
-            monitor = simbus.monitor
+        if nodes is not None:
+            monitor = nodes.monitor
         else:
             limits = SafetyLimits.from_calib(vcu.calib, self.params.vehicle.final_drive_ratio)
             view = BusView(load_dbc(), limits)
@@ -149,47 +173,49 @@ class Loop:
         lost: dict | None = None
         coast_to = n_steps
         lift_off = bool(self.sc.driver_releases)
+        # What the trace shows of the controller before its first step: its initial modes.
+        modes: tuple = (EnergyMode.EV, WorkMode.SAFE, 0.0)
+        acc = 0.0
+        flags = 0
         wall0 = time.perf_counter()
         k = 0
         try:
             for k in range(n_steps):
                 t = k * DT_S
                 v_ref = v_refs[k]
+                # The state at t, before step k (after a controller death: every step).
+                if k % every == 0 or lost is not None:
+                    if nodes is not None:
+                        flags = nodes.fault_flags()
+                    trace.row(stats.trace_row(t, v_ref, modes, acc, flags))
+                    if k > coast_to:
+                        raise nodes.lost
                 acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S)
                 if lift_off and acc > 0.0 and self.sc.accelerator_released(t):
                     acc = 0.0  # a scripted lift-off (scenario [driver])
-                if simbus is None:
-                    self.sensors(acc, raw)
+                if nodes is None:
+                    o = vcu.step(read_sensors(p, acc, readings))  # the binding converts the units
+                    raw = vcu.last_raw_inputs()
                     if on_inputs is not None:
                         on_inputs(raw)
-                    o = vcu.step_raw(raw)
-                    cmd.tm_trq_Nm = o.tm_trq_dNm * 0.1
-                    cmd.isg_trq_Nm = o.isg_trq_dNm * 0.1
-                    cmd.eng_trq_Nm = o.eng_trq_dNm * 0.1
-                    cmd.eng_spd_req_rpm = o.eng_spd_req_rpm
-                    cmd.brk_wheel_Nm = o.brk_fric_daNm * 10.0
-                    cmd.eng_on = bool(o.eng_on)
-                    cmd.clutch = bool(o.clutch_closed)
-                    modes = (o.energy_mode, o.work_mode, o.td_dNm * 0.1)
+                    actuate(o, cmd)
+                    modes = (o.energy_mode, o.work_mode, o.td_Nm)
+                    flags = o.fault_flags
                     view.direct(k, raw.acc_pedal_pml, raw.brk_pedal_pml)
                     monitor.check(k, CommandSample(cmd.tm_trq_Nm, cmd.isg_trq_Nm, cmd.eng_trq_Nm, cmd.eng_on,
                                                    cmd.clutch, cmd.brk_wheel_Nm))
                 else:
-                    modes = simbus.step(t, acc, cmd)  # fills cmd with last step's commands
-                    if simbus.lost is not None and lost is None:
+                    modes = nodes.step(t, acc, cmd)  # fills cmd with last step's commands
+                    if nodes.lost is not None and lost is None:
                         # Run on for the nodes' command timeout, then stop with the error.
-                        lost = {"t_s": round(t, 2), "command_timeout_ms": simbus.nodes.timeout_ms,
+                        timeout_ms = nodes.actuators.timeout_ms
+                        lost = {"t_s": round(t, 2), "command_timeout_ms": timeout_ms,
                                 "tm_trq_Nm_at_loss": round(cmd.tm_trq_Nm, 1)}
-                        coast_to = k + int(simbus.nodes.timeout_ms / 10) + COAST_EXTRA_STEPS
+                        coast_to = k + int(timeout_ms / 10) + COAST_EXTRA_STEPS
                 p.step(cmd, DT_S)
                 stats.step(t, v_ref, modes)
-                if k % every == 0 or lost is not None:  # after a controller death: every step
-                    flags = o.fault_flags if simbus is None else simbus.fault_flags()
-                    trace.row(stats.trace_row(t, v_ref, modes, acc, flags))
                 if progress is not None and k % 100 == 0:
                     progress(t)
-                if k >= coast_to:
-                    raise simbus.lost
             complete = True
         except KeyboardInterrupt:
             pass
@@ -199,21 +225,22 @@ class Loop:
             trace.close()
             controller_report = transport.close() if transport is not None else ""
         wall = time.perf_counter() - wall0
-        bus_stats = simbus.statistics() if simbus is not None else None
+        bus_stats = nodes.statistics() if nodes is not None else None
         summary = stats.summary(k * DT_S, wall, complete, bus_stats)
         summary.update(monitor.verdicts.summary())
-        if simbus is not None and simbus.recorder is not None:
-            verdicts = simbus.recorder.verdicts()
+        if nodes is not None and nodes.recorder is not None:
+            verdicts = nodes.recorder.verdicts()
             summary["fault_verdicts"] = verdicts
             summary["faults_pass"] = all(v["pass"] for v in verdicts) and monitor.verdicts.total == 0
         if lost is not None:
             # How old the last valid command was when the nodes acted on zero torque.
-            lost["plant_torque_zero_after_ms"] = simbus.lost_zero_ms
+            lost["plant_torque_zero_after_ms"] = nodes.lost_zero_ms
             summary["controller_lost"] = lost
-        if transport is not None:
+        if can_run:
             summary["controller_report"] = controller_report
         if failure is not None:
             summary["error"] = str(failure)
+        summary["files"] = written
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if bus_stats is not None:
             (out_dir / "bus_stats.json").write_text(json.dumps(bus_stats, indent=2) + "\n")
@@ -278,7 +305,7 @@ class _Stats:
         bsfc = p.engine.bsfc(p.eng_spd_rpm, p.eng_trq_Nm) if p.eng_trq_Nm > 0 else ""
         return (
             f"{t:.2f}", f"{v_ref_mps * 3.6:.3f}", f"{p.body.v_mps * 3.6:.3f}", f"{p.battery.soc * 100:.4f}",
-            EnergyMode(modes[0]).name, int(modes[1]), int(p.clutch), f"{p.eng_spd_rpm:.1f}",
+            EnergyMode(modes[0]).name, WorkMode(modes[1]).name, int(p.clutch), f"{p.eng_spd_rpm:.1f}",
             f"{p.eng_trq_Nm:.1f}", f"{p.isg_trq_Nm:.1f}", f"{n_tm:.1f}", f"{p.tm_trq_Nm:.1f}",
             f"{p.brk_Nm:.0f}", f"{p.batt_W / 1e3:.3f}", f"{p.fuel_L:.5f}",
             f"{p.battery.energy_kWh:.5f}", f"{p_dem:.3f}", f"{p_out:.3f}", f"{acc:.4f}",
@@ -323,6 +350,9 @@ class _Stats:
             "bus_load_avg_pct": bus["load_avg_pct"] if bus else None,
             "bus_load_peak_pct": bus["load_peak_pct"] if bus else None,
             "error_frames": bus["error_frames"] if bus else 0,
+            # Values outside their DBC signal's range, sent saturated (bus runs; by
+            # signal in bus_stats.json).
+            "range_errors": bus["range_errors"] if bus else None,
             "sim_s": round(sim_s, 2),
             "wall_s": round(wall_s, 3),
             "complete": complete,

@@ -37,7 +37,7 @@ class TraceWriter:
 
     def __init__(self, path: Path) -> None:
         self._fh = path.open("w", newline="", encoding="utf-8")
-        self._w = csv.writer(self._fh)
+        self._w = csv.writer(self._fh, lineterminator="\n")
         self._w.writerow(TRACE_FIELDS)
 
     def row(self, values: tuple) -> None:

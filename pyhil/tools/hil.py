@@ -62,7 +62,7 @@ FAULT_SCENARIO = Path("scenarios") / "faults" / "controller_restart.toml"
 # Fault verdicts read flags: in-process every task, over CAN from VCU_Status (100 ms).
 FLAG_DEPENDENT = {"fault_verdicts", "faults_pass"}
 COMMAND_CHECKS = ("reaction", "plant_torque_zero", "tolerated", "release", "drive_resumes")
-VOLATILE = {"wall_s", "bus", "bus_load_avg_pct", "bus_load_peak_pct", "controller_report", "error_frames"}
+VOLATILE = {"wall_s", "bus", "files", "bus_load_avg_pct", "bus_load_peak_pct", "controller_report", "error_frames"}
 CHECKS = ("lockstep", "controller_death", "realtime", "faults", "port")
 
 
