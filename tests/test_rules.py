@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import pytest
 from conftest import settle
 
@@ -18,7 +17,6 @@ from pyhil.controller import EnergyMode as EM
 from pyhil.controller import Inputs
 from pyhil.controller import SeriesSub as SS
 from pyhil.controller import WorkMode as WM
-from pyhil.design import apu_line
 
 TOL_NM = 2.0  # fixed-point rounding of tables and torques
 ETA = 0.90  # the controller's electric-power estimate (calibration eta_elec_pct)
@@ -89,8 +87,7 @@ CASES = [
 
 
 def apu_torque(area, p_kw: float) -> float:
-    line = apu_line(area.engine, area.isg, area.area, 20.0, 45.0)
-    return float(np.interp(p_kw, line.power_kW, line.torque_Nm))
+    return area.apu_torque(p_kw)  # the controller's APU table
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.name)

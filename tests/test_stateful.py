@@ -187,7 +187,7 @@ class Drive(RuleBasedStateMachine):
             assert o.isg_trq_Nm < 0, "the ISG only generates in this strategy"
         if o.eng_trq_Nm:
             assert o.eng_on
-            assert o.eng_trq_Nm <= AREA.engine.full_load(n_eng) + TOL_NM, "engine beyond full load"
+            assert o.eng_trq_Nm <= AREA.full_load(n_eng) + TOL_NM, "engine beyond full load"
             if not o.fault_flags & Fault.SAFETY_CLAMP:  # the strategy's choice, not the safety layer's cut
                 assert o.eng_trq_Nm >= AREA.te_min(n_eng) - TOL_NM, "engine below its optimal area"
             if o.eng_trq_Nm > AREA.te_max(n_eng) + TOL_NM:

@@ -22,13 +22,6 @@ class ApuLine:
     torque_Nm: np.ndarray  # engine torque (= minus ISG torque)
 
 
-def isg_efficiency(isg: MotorMap, n_rpm: float, t_Nm: float) -> float:
-    n = min(max(abs(n_rpm), isg.speed_rpm[0]), isg.speed_rpm[-1])
-    t = min(max(abs(t_Nm), isg.torque_Nm[0]), isg.torque_Nm[-1])
-    i = int(np.argmin(np.abs(isg.speed_rpm - n)))
-    return float(np.interp(t, isg.torque_Nm, isg.efficiency[i]))
-
-
 def apu_line(
     engine: EngineMap, isg: MotorMap, area: OptimalArea, p_min_kW: float, p_max_kW: float, points: int = 9
 ) -> ApuLine:
@@ -38,11 +31,11 @@ def apu_line(
         best: tuple[float, float, float] | None = None
         for n in speeds:
             w = n * math.pi / 30.0
-            lo = float(np.interp(n, area.speed_rpm, area.te_min_Nm))
-            hi = float(np.interp(n, area.speed_rpm, area.te_max_Nm))
+            lo, hi = area.te_min(n), area.te_max(n)
             # Iterate the electric/mechanical split once: efficiency depends on torque.
+            # The ISG's efficiency as the plant has it (MotorMap.efficiency_at: bilinear).
             t = p_kw * 1e3 / w / 0.9
-            t = p_kw * 1e3 / w / isg_efficiency(isg, n, t)
+            t = p_kw * 1e3 / w / isg.efficiency_at(n, t)
             if t < lo or t > hi or t > isg.max_torque(n):
                 continue
             fuel = engine.bsfc(n, t) * t * w

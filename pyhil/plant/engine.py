@@ -4,23 +4,17 @@ from __future__ import annotations
 
 import math
 
-from pyhil.plant.interp import Lut1, Lut2
 from pyhil.plant.maps import EngineMap
 from pyhil.plant.params import Fuel
 
 
 class Engine:
     def __init__(self, emap: EngineMap, fuel: Fuel) -> None:
-        self.bsfc = Lut2(emap.speed_rpm, emap.torque_Nm, emap.bsfc_g_per_kWh)
-        self._full = Lut1(emap.full_load_speed_rpm, emap.full_load_torque_Nm)
+        self.bsfc = emap.bsfc  # the map's own interpolation (pyhil.plant.maps)
+        self.full_load_Nm = emap.full_load
         self.n_min_rpm = float(emap.full_load_speed_rpm[0])
         self.n_max_rpm = float(emap.full_load_speed_rpm[-1])
         self.fuel = fuel
-
-    def full_load_Nm(self, n_rpm: float) -> float:
-        if n_rpm < self.n_min_rpm or n_rpm > self.n_max_rpm:
-            return 0.0
-        return self._full(n_rpm)
 
     def torque_Nm(self, cmd_Nm: float, n_rpm: float, on: bool) -> float:
         """Delivered torque: the command within [0, full load]; none when off or stalled."""

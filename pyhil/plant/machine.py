@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import math
 
-from pyhil.plant.interp import Lut1, Lut2
 from pyhil.plant.maps import MotorMap
 
 
 class Machine:
     def __init__(self, mmap: MotorMap) -> None:
         self.name = mmap.name
-        self.eta = Lut2(mmap.speed_rpm, mmap.torque_Nm, mmap.efficiency)
-        self._max = Lut1(mmap.max_speed_rpm, mmap.max_torque_Nm)
+        self.eta = mmap.eta  # the map's own interpolation (pyhil.plant.maps), at |n|, |T|
+        self._max = mmap.max_torque
         self.n_max_rpm = float(mmap.max_speed_rpm[-1])
         self._memo = (-1.0, 0.0)  # the same speed is asked several times per step
 
@@ -25,7 +24,7 @@ class Machine:
         n = n_rpm if n_rpm >= 0.0 else -n_rpm
         if n == self._memo[0]:
             return self._memo[1]
-        t = 0.0 if n > self.n_max_rpm else self._max(n)
+        t = self._max(n)
         self._memo = (n, t)
         return t
 

@@ -1,8 +1,11 @@
-"""Component maps read from pyhil/data, scaled to the paper's bus.
+"""Component maps read from pyhil/plant/data, scaled to the paper's bus.
 
-This is the one place that reads the data files: the plant models and the firmware
-table generator (pyhil.codegen.tables) both build on it, so the controller's tables and
-the simulated components can never disagree about the source data or its scaling.
+This is the one place that reads the data files, and the maps' one interpolation
+(pyhil.plant.interp: piecewise-linear curves, bilinear maps, clamped to their axes):
+the plant models, the controller design (pyhil.design) and through it the firmware
+table generator (pyhil.codegen.tables) all evaluate the maps here, so the controller's
+tables and the simulated components can never disagree about the source data, its
+scaling or how it is read between its points.
 """
 
 from __future__ import annotations
@@ -10,11 +13,13 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from pyhil.errors import UserError
+from pyhil.plant.interp import Lut1, Lut2
 from pyhil.plant.params import Params
 from pyhil.resources import data_dir
 
@@ -96,27 +101,20 @@ class EngineMap:
     full_load_speed_rpm: np.ndarray
     full_load_torque_Nm: np.ndarray
 
-    def full_load(self, n_rpm: float) -> float:
-        lo, hi = self.full_load_speed_rpm[0], self.full_load_speed_rpm[-1]
-        if n_rpm < lo or n_rpm > hi:
-            return 0.0
-        return float(np.interp(n_rpm, self.full_load_speed_rpm, self.full_load_torque_Nm))
+    @cached_property
+    def bsfc(self) -> Lut2:
+        """BSFC [g/kWh] at (speed, torque): bilinear, clamped to the map's axes."""
+        return Lut2(self.speed_rpm, self.torque_Nm, self.bsfc_g_per_kWh)
 
-    def bsfc(self, n_rpm: float, t_Nm: float) -> float:
-        """Bilinear BSFC, clamped to the map's axes."""
-        n = min(max(n_rpm, self.speed_rpm[0]), self.speed_rpm[-1])
-        t = min(max(t_Nm, self.torque_Nm[0]), self.torque_Nm[-1])
-        i = int(min(np.searchsorted(self.speed_rpm, n, side="right") - 1, self.speed_rpm.size - 2))
-        j = int(min(np.searchsorted(self.torque_Nm, t, side="right") - 1, self.torque_Nm.size - 2))
-        fx = (n - self.speed_rpm[i]) / (self.speed_rpm[i + 1] - self.speed_rpm[i])
-        fy = (t - self.torque_Nm[j]) / (self.torque_Nm[j + 1] - self.torque_Nm[j])
-        b = self.bsfc_g_per_kWh
-        return float(
-            b[i, j] * (1 - fx) * (1 - fy)
-            + b[i + 1, j] * fx * (1 - fy)
-            + b[i, j + 1] * (1 - fx) * fy
-            + b[i + 1, j + 1] * fx * fy
-        )
+    @cached_property
+    def _full_load(self) -> Lut1:
+        return Lut1(self.full_load_speed_rpm, self.full_load_torque_Nm)
+
+    def full_load(self, n_rpm: float) -> float:
+        """Full-load torque; none outside the curve's speeds (the engine does not run)."""
+        if n_rpm < self.full_load_speed_rpm[0] or n_rpm > self.full_load_speed_rpm[-1]:
+            return 0.0
+        return self._full_load(n_rpm)
 
 
 def load_engine(params: Params, data_dir: Path = DATA_DIR) -> EngineMap:
@@ -146,11 +144,25 @@ class MotorMap:
     max_torque_Nm: np.ndarray
     rated_kW: float
 
+    @cached_property
+    def eta(self) -> Lut2:
+        """Efficiency at (|speed|, |torque|): bilinear, clamped to the map's axes."""
+        return Lut2(self.speed_rpm, self.torque_Nm, self.efficiency)
+
+    @cached_property
+    def _max_torque(self) -> Lut1:
+        return Lut1(self.max_speed_rpm, self.max_torque_Nm)
+
+    def efficiency_at(self, n_rpm: float, t_Nm: float) -> float:
+        """Efficiency in either quadrant (the motoring map mirrored about T = 0)."""
+        return self.eta(abs(n_rpm), abs(t_Nm))
+
     def max_torque(self, n_rpm: float) -> float:
+        """Peak torque at |speed|; none above the top speed."""
         n = abs(n_rpm)
         if n > self.max_speed_rpm[-1]:
             return 0.0
-        return float(np.interp(n, self.max_speed_rpm, self.max_torque_Nm))
+        return self._max_torque(n)
 
 
 def load_motor(which: str, params: Params, data_dir: Path = DATA_DIR) -> MotorMap:

@@ -42,7 +42,6 @@ from pyhil.controller import EnergyMode, RawInputs, Vcu, WorkMode, load_library
 from pyhil.design import optimal_area
 from pyhil.errors import UserError
 from pyhil.plant.driver import PiDriver
-from pyhil.plant.interp import Lut1
 from pyhil.plant.maps import load_engine
 from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands, Plant
@@ -103,8 +102,7 @@ class Loop:
         slope = np.diff(v) / np.diff(t)
         self.a_ref = slope[np.clip(np.searchsorted(t, steps, side="right") - 1, 0, slope.size - 1)].tolist()
         area = optimal_area(load_engine(self.params), self.params)
-        self.te_min = Lut1(area.speed_rpm, area.te_min_Nm)
-        self.te_max = Lut1(area.speed_rpm, area.te_max_Nm)
+        self.te_min, self.te_max = area.te_min, area.te_max
         self.area = area
 
     def _open_bus(self, out_dir: Path):

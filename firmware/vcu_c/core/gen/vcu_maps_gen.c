@@ -22,9 +22,9 @@ static const int16_t isg_max_y[17] = {5850, 6452, 6917, 6934, 6900, 6882, 5988, 
 const vcu_lut_t vcu_map_isg_max = {isg_max_x, isg_max_y, 17u};
 
 static const int16_t apu_spd_x[9] = {200, 231, 262, 294, 325, 356, 388, 419, 450};
-static const int16_t apu_spd_y[9] = {1200, 1200, 1200, 1200, 1200, 1200, 1200, 1300, 1300};
+static const int16_t apu_spd_y[9] = {1200, 1200, 1200, 1200, 1200, 1200, 1200, 1250, 1325};
 const vcu_lut_t vcu_map_apu_spd = {apu_spd_x, apu_spd_y, 9u};
 
 static const int16_t apu_trq_x[9] = {200, 231, 262, 294, 325, 356, 388, 419, 450};
-static const int16_t apu_trq_y[9] = {1777, 2046, 2315, 2586, 2859, 3134, 3411, 3391, 3647};
+static const int16_t apu_trq_y[9] = {1777, 2046, 2315, 2586, 2859, 3134, 3411, 3536, 3579};
 const vcu_lut_t vcu_map_apu_trq = {apu_trq_x, apu_trq_y, 9u};
