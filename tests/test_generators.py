@@ -22,7 +22,7 @@ def test_generated_files_are_current(gen):
     assert gen.main(["--check"]) == 0, "run `make gen` and commit the result"
 
 
-def test_stale_file_is_detected(tmp_path, capsys):
+def test_stale_file_is_detected(tmp_path, caplog):
     params = tables.Params()
     files = tables.render(tables.build_tables(params), params, root=tmp_path)
     files = {tmp_path / p.name: text for p, text in files.items()}
@@ -31,7 +31,7 @@ def test_stale_file_is_detected(tmp_path, capsys):
     from pyhil.codegen.common import write_or_check
 
     assert write_or_check(files, check=True) == 1
-    assert "stale" in capsys.readouterr().err
+    assert "stale" in caplog.text
 
 
 def corrupt_copy(tmp_path: Path, name: str, line_no: int, new_line: str) -> Path:

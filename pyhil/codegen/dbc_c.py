@@ -147,12 +147,13 @@ def generate(dbc_path: Path = DEFAULT_DBC, root: Path | None = None) -> dict[Pat
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pyhil.codegen.common import write_or_check
+    from pyhil.codegen.common import setup_logging, write_or_check
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dbc", type=Path, default=DEFAULT_DBC, help="the DBC (default: the package's pyhil/can/phsb.dbc)")
     ap.add_argument("--check", action="store_true", help="fail if the committed files are stale")
     args = ap.parse_args(argv)
+    setup_logging()
     try:
         files = generate(args.dbc)
     except UserError as exc:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pyhil.codegen.common import write_or_check
+from pyhil.codegen.common import setup_logging, write_or_check
 from pyhil.design import apu_line, optimal_area
 from pyhil.errors import UserError
 from pyhil.plant.maps import DATA_DIR, DataFileError, load_engine, load_motor
@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="fail if the committed files are stale")
     ap.add_argument("--data-dir", type=Path, default=DATA_DIR, help="component data (default: pyhil/plant/data)")
     args = ap.parse_args(argv)
+    setup_logging()
     params = Params()
     try:
         files = render(build_tables(params, args.data_dir), params)

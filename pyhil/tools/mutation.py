@@ -54,6 +54,7 @@ DEFAULT_CONFIG = Path("tools") / "mutation.toml"
 DEFAULT_WORK = Path("build") / "mutation"
 DEFAULT_OUT = Path("results") / "mutation"
 LIB_ENV = "PYHIL_LIBVCU"
+log = logging.getLogger(__name__)
 SCORED = ("killed", "timeout", "survived")
 
 
@@ -374,7 +375,7 @@ def sweep(jobs: Sequence[Job], scheduler: str | None, workers: int,
                 on_result(r)
         except KeyboardInterrupt:
             client.cancel(futures)
-            print("\nmutation: interrupted, reporting the mutants done so far", file=sys.stderr)
+            log.warning("interrupted, reporting the mutants done so far")
     return results
 
 
@@ -500,7 +501,7 @@ def run(args: argparse.Namespace) -> int:
     if args.timeout_factor is not None:
         cfg = replace(cfg, timeout_factor=args.timeout_factor)
     for name in cfg.skipped:
-        print(f"mutation: {name} not in the tree, skipped")
+        log.info("%s not in the tree, skipped", name)
     operators = tuple(args.operators.split(",")) if args.operators else OPERATORS
     bad = set(operators) - set(OPERATORS)
     if bad:
@@ -524,7 +525,7 @@ def run(args: argparse.Namespace) -> int:
 
     t_start = time.monotonic()
     work = args.work_dir.resolve()
-    print(f"mutation: building the unmutated core ({_rel(work / 'baseline', root)})")
+    log.info("building the unmutated core (%s)", _rel(work / "baseline", root))
     recipe = cmake_recipe(cfg.root / "firmware", work / "baseline")
     for path in cfg.files:
         recipe.step_for(path)
@@ -532,15 +533,14 @@ def run(args: argparse.Namespace) -> int:
     base_dir = work / "mutants" / "baseline"
     shutil.rmtree(work / "mutants", ignore_errors=True)
     base_dir.mkdir(parents=True)
-    print(f"mutation: the unmutated run: {' '.join(_rel(t, root) for t in cfg.tests)}")
+    log.info("the unmutated run: %s", " ".join(_rel(t, root) for t in cfg.tests))
     base = run_tests(argv_tests, Path(recipe.library), base_dir, None)
     if base.returncode != 0:
         raise MutationError(f"the tests fail on the unmutated core (exit {base.returncode}); fix that "
                             f"first:\n{base.output[-4000:]}")
     timeout_s = cfg.timeout_factor * base.seconds + cfg.timeout_slack_s
-    print(f"mutation: unmutated run {base.seconds:.1f} s -> timeout {timeout_s:.0f} s per mutant; "
-          f"{len(planned)} of {total} mutants on "
-          f"{args.scheduler or f'{args.workers} local Dask workers'}")
+    log.info("unmutated run %.1f s -> timeout %.0f s per mutant; %d of %d mutants on %s", base.seconds, timeout_s,
+             len(planned), total, args.scheduler or f"{args.workers} local Dask workers")
     jobs = [Job(p.mutant_id, p.mutant, str(p.source), p.mutant.apply(texts[p.source]), recipe, argv_tests,
                 timeout_s, str(work / "mutants" / f"{k:05d}"), str(root), args.keep)
             for k, p in enumerate(planned)]
@@ -589,7 +589,7 @@ def run(args: argparse.Namespace) -> int:
     if len(results) != len(planned):
         return 130
     if args.fail_under is not None and (summary.score or 0.0) * 100 < args.fail_under:
-        print(f"mutation: score below {args.fail_under} %", file=sys.stderr)
+        log.error("score below %s %%", args.fail_under)
         return 1
     return 0
 
