@@ -1,4 +1,4 @@
-"""The mutation tool itself (make mutation, pyhil/mutation.py): operators on a tiny C
+"""The mutation tool itself (make mutation, pyhil/tools/mutation.py): operators on a tiny C
 snippet, comments/strings/preprocessor lines untouched, and a tiny library whose mutants
 are built and tested the way the sweep does it (no Dask, no full sweep)."""
 

@@ -52,7 +52,7 @@ def elec_kw(t_dNm: int, n: float) -> float:
 
 
 # The drive motor's peak torque and the engine's full load as the plant's maps hold
-# them (pyhil.maps reads the data the generated C tables come from), in dNm.
+# them (pyhil.plant.maps reads the data the generated C tables come from), in dNm.
 _TABLES = build_tables(Params())
 
 

@@ -3,7 +3,7 @@ of build/host/vcu, and its loop (vcu_main.c) linked with a scripted HAL
 (tests/vcu_program_stub_hal.c), so that missed ticks, the receive budget, the stop
 commands and the calibration check run on any host, SocketCAN or not. What needs a
 real socket (interface down, floods and SO_RXQ_OVFL, SIGTERM on the bus) is checked
-on vcan by `make hil` (pyhil/hil.py, check "port")."""
+on vcan by `make hil` (pyhil/tools/hil.py, check "port")."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 per-identifier cycle time against the DBC, error frames.
 
 Frame lengths are exact (bit stuffing of SOF..CRC computed on the real payload, as
-pyhil.busload.frame_bits does for one frame), vectorised over a window's frames.
+pyhil.can.busload.frame_bits does for one frame), vectorised over a window's frames.
 """
 
 from __future__ import annotations

@@ -266,7 +266,7 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
         if size != C.sizeof(mirror):
             raise BindingError(
                 f"{lib_path}: vcu_{name}_t is {size} bytes, the binding's mirror "
-                f"{C.sizeof(mirror)}: rebuild (`make build`) or update pyhil/binding.py"
+                f"{C.sizeof(mirror)}: rebuild (`make build`) or update pyhil/controller/binding.py"
             )
     lib.vcu_init.argtypes = [C.c_void_p, C.c_void_p]
     lib.vcu_init.restype = C.c_int32

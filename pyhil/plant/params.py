@@ -98,7 +98,7 @@ class EngineArea:
 
 @dataclass(frozen=True)
 class RigNodes:
-    """How the rig's actuator nodes treat the controller's commands (pyhil/nodes.py)."""
+    """How the rig's actuator nodes treat the controller's commands (pyhil/rig/actuators.py)."""
 
     # Real inverters and engine controllers zero their torque when commands stop. 50 ms
     # is five 10 ms command cycles: longer than any single lost or late frame, short

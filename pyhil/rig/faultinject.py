@@ -1,9 +1,9 @@
-"""Applying a scenario's faults in the rig's sending path (pyhil/simbus.py).
+"""Applying a scenario's faults in the rig's sending path (pyhil/rig/nodes.py).
 
-SimBus builds each 10 ms slot's block of rig frames; `FaultInjector.frames` turns it
+The rig's nodes (RigNodes) build each 10 ms slot's block of rig frames; `FaultInjector.frames` turns it
 into what the bus delivers, the same for `--bus sim` and over python-can (virtual,
 socketcan), so a fault scenario means the same thing on every transport. Controller and
-rig faults are events SimBus acts on (`events`).
+rig faults are events the nodes act on (`events`).
 
 Time: slot k starts at 10 k ms; its frames are due then. A frame delayed by d ms
 arrives at 10 k + d and joins the block of slot floor((10 k + d) / 10): the
@@ -28,7 +28,7 @@ STEP_MS = 10
 Frame = tuple[int, bytes]
 Item = tuple[int, float, int, bytes]  # (arrival ms, sequence, id, data)
 
-# Events SimBus acts on at the start of a slot.
+# Events the rig's nodes act on at the start of a slot.
 CONTROLLER_DOWN, CONTROLLER_UP, CONTROLLER_RESET = "controller_down", "controller_up", "controller_reset"
 RIG_DOWN, RIG_UP = "rig_down", "rig_up"
 

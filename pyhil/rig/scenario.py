@@ -87,7 +87,7 @@ def _check_fields(path: Path, doc: dict[str, Any]) -> None:
                 raise ScenarioError(f"{path}: field '{key}' must be a string")
             continue
         if key == "fault":
-            continue  # checked by pyhil.faultspec once the cycle is known
+            continue  # checked by pyhil.rig.faultspec once the cycle is known
         if key not in SCHEMA:
             raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)}, fault)")
         if not isinstance(value, dict):

@@ -1,4 +1,4 @@
-"""C mutation operators on source text (used by `make mutation`, pyhil/mutation.py).
+"""C mutation operators on source text (used by `make mutation`, pyhil/tools/mutation.py).
 
 A light tokenizer (comments, string and character literals and preprocessor lines are
 skipped, never mutated) and a structural pass that finds function bodies, statement

@@ -1,4 +1,4 @@
-"""pytest plugin for the mutant runs of `make mutation` (pyhil/mutation.py loads it with -p).
+"""pytest plugin for the mutant runs of `make mutation` (pyhil/tools/mutation.py loads it with -p).
 
 After Hypothesis has loaded the profile named by --hypothesis-profile, this loads a copy
 of it without the shrink phase and without the example database: a mutant is killed by

@@ -1,4 +1,4 @@
-/* End-to-end protection of safety-relevant frames (see dbc/phsb.dbc's comment):
+/* End-to-end protection of safety-relevant frames (see pyhil/can/phsb.dbc's comment):
  * a 4-bit alive counter in the high nibble of byte dlc-2 and a CRC-8 SAE J1850
  * over the identifier and bytes 0..dlc-2 in byte dlc-1. dlc must be >= 2. */
 #ifndef VCU_E2E_H

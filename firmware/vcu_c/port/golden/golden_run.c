@@ -3,7 +3,7 @@
  * Input: records of VCU_GOLDEN_IN_BYTES, the fields of vcu_inputs_t in declaration
  * order, each as a little-endian 16-bit value (charge_event too). Output: per step
  * the fields of vcu_outputs_t, 16-bit little-endian except fault_flags and td_dNm
- * (32-bit), then the step's cycle count (32-bit). pyhil/golden.py writes and reads both.
+ * (32-bit), then the step's cycle count (32-bit). pyhil/tools/golden.py writes and reads both.
  */
 #include "golden_run.h"
 
