@@ -11,11 +11,13 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
+from pyhil.errors import UserError
+
 J = TypeVar("J")
 R = TypeVar("R")
 
 
-class ParallelError(RuntimeError):
+class ParallelError(UserError):
     """Dask is missing: a set-up problem the user can fix."""
 
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from pyhil.can.dbc import DEFAULT_DBC, DbcError, load_dbc
 from pyhil.codegen import dbc_c, tables
-from pyhil.dbc import DEFAULT_DBC, DbcError, load_dbc
-from pyhil.maps import DATA_DIR
+from pyhil.plant.maps import DATA_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -22,17 +22,16 @@ def test_generated_files_are_current(gen):
     assert gen.main(["--check"]) == 0, "run `make gen` and commit the result"
 
 
-def test_stale_file_is_detected(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(tables, "OUT_DIR", tmp_path)
+def test_stale_file_is_detected(tmp_path, caplog):
     params = tables.Params()
-    files = tables.render(tables.build_tables(params), params)
+    files = tables.render(tables.build_tables(params), params, root=tmp_path)
     files = {tmp_path / p.name: text for p, text in files.items()}
     for p, text in files.items():
         p.write_text(text.replace("1200", "1201"))
     from pyhil.codegen.common import write_or_check
 
     assert write_or_check(files, check=True) == 1
-    assert "stale" in capsys.readouterr().err
+    assert "stale" in caplog.text
 
 
 def corrupt_copy(tmp_path: Path, name: str, line_no: int, new_line: str) -> Path:

@@ -14,7 +14,7 @@ from pyhil.cli import main
 from pyhil.regress import baseline
 from pyhil.regress.expect import SIGNAL_TOL, Expect, judge, parse_expect
 from pyhil.regress.suite import first_difference
-from pyhil.scenario import ScenarioError
+from pyhil.rig.scenario import ScenarioError
 
 # Rest, 10 s to 30 km/h, cruise, stop: at 1 Hz.
 CYCLE = "time_s,speed_kmh\n" + "".join(
@@ -259,13 +259,15 @@ def test_user_errors_are_one_line(tmp_path, capsys):
     empty.mkdir()
     assert main(["regress", str(empty)]) == 2
     assert "no scenario files" in capsys.readouterr().err
-    assert main(["regress", str(empty), "--workers", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse: usage and the reason, exit 2
+        main(["regress", str(empty), "--workers", "0"])
+    assert exc.value.code == 2 and "at least 1" in capsys.readouterr().err
 
 
 def test_the_shipped_suites_load_and_carry_criteria():
     """Every scenario of scenarios/regression has criteria beyond the defaults."""
     from pyhil.regress.suite import discover
-    from pyhil.scenario import load_scenario
+    from pyhil.rig.scenario import load_scenario
 
     root = Path(__file__).resolve().parent.parent / "scenarios" / "regression"
     paths = discover(root)

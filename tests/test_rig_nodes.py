@@ -10,15 +10,16 @@ from pathlib import Path
 
 import pytest
 
-from pyhil.canrig import CanRigError, CanTransport, ControllerLostError, VirtualController
-from pyhil.cycles import Cycle
-from pyhil.e2e import seal
-from pyhil.hil import VOLATILE
-from pyhil.nodes import AUXCMD_ID, PTCMD_ID, ActuatorNodes, CommandRx
-from pyhil.params import Params
+from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID
+from pyhil.can.e2e import seal
+from pyhil.can.transport import CanRigError, CanTransport, ControllerLostError, VirtualController
+from pyhil.plant.params import Params
 from pyhil.plant.powertrain import Commands
-from pyhil.runner import Loop
-from pyhil.scenario import load_scenario
+from pyhil.rig.actuators import ActuatorNodes, CommandRx
+from pyhil.rig.cycles import Cycle
+from pyhil.rig.runner import Loop
+from pyhil.rig.scenario import load_scenario
+from pyhil.tools.hil import VOLATILE
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT_MS = Params().rig.command_timeout_ms
@@ -105,7 +106,7 @@ def test_in_process_controller_stopped_nodes_zero_within_timeout(tmp_path, lib):
                                                "torque_again_s": None}
     assert loop.plant.tm_trq_Nm == loop.plant.isg_trq_Nm == loop.plant.eng_trq_Nm == 0.0
     # Pulling away, the last brake request was none: the brake stays there, the bus coasts.
-    assert loop.plant.brk_Nm == loop.simbus.nodes.held.brk_wheel_Nm == 0.0
+    assert loop.plant.brk_Nm == loop.nodes.actuators.held.brk_wheel_Nm == 0.0
 
 
 def test_virtual_controller_thread_stopped_nodes_zero_within_timeout(tmp_path, lib):
@@ -155,7 +156,7 @@ class SlowController(VirtualController):
 
 def test_lockstep_waits_for_a_slow_controller(tmp_path, lib, monkeypatch):
     sim = Loop(scenario(8.0), "sim", lib=lib).run(tmp_path / "sim").summary
-    monkeypatch.setattr("pyhil.canrig.VirtualController", SlowController)
+    monkeypatch.setattr("pyhil.can.transport.VirtualController", SlowController)
     slow = Loop(scenario(8.0), "virtual:slow", lib=lib).run(tmp_path / "slow").summary
     assert slow["complete"]
     assert {k: (sim[k], slow.get(k)) for k in sim if k not in VOLATILE and sim[k] != slow.get(k)} == {}
@@ -168,7 +169,7 @@ class MuteController(VirtualController):
 
 
 def test_a_live_silent_controller_is_an_error_after_the_reply_timeout(tmp_path, monkeypatch):
-    monkeypatch.setattr("pyhil.canrig.VirtualController", MuteController)
+    monkeypatch.setattr("pyhil.can.transport.VirtualController", MuteController)
     t = CanTransport("virtual:mute", tmp_path, reply_timeout_s=0.3)
     try:
         with pytest.raises(CanRigError, match=r"no reply from the controller within 0\.3 s") as exc:

@@ -10,9 +10,9 @@ import hypothesis.strategies as st
 import numpy as np
 from hypothesis import given, settings
 
-from pyhil.binding import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
 from pyhil.codegen.tables import build_tables
-from pyhil.params import Params
+from pyhil.controller import SRC_ALL, Fault, RawInputs, RawOutputs, Src, Vcu, load_library
+from pyhil.plant.params import Params
 
 LIB = load_library()
 CAL = Vcu.default_calib(LIB)
@@ -52,7 +52,7 @@ def elec_kw(t_dNm: int, n: float) -> float:
 
 
 # The drive motor's peak torque and the engine's full load as the plant's maps hold
-# them (pyhil.maps reads the data the generated C tables come from), in dNm.
+# them (pyhil.plant.maps reads the data the generated C tables come from), in dNm.
 _TABLES = build_tables(Params())
 
 

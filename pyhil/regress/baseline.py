@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..scenario import ScenarioError
+from pyhil.rig.scenario import ScenarioError
+
 from .expect import FIGURE_TOL, SIGNAL_TOL, Expect, Verdict
 
 FORMAT = 1

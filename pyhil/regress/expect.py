@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..scenario import ScenarioError
+from pyhil.rig.scenario import ScenarioError
 
 ENERGY_MODES = ("EV", "CD", "CS")
 BUS_ONLY = ("bus_load_avg_pct_max", "bus_load_peak_pct_max", "error_frames_max")

@@ -11,7 +11,6 @@ runs on a CAN interface one at a time (one controller program on the bus).
 
 from __future__ import annotations
 
-import csv
 import os
 import shutil
 import time
@@ -22,8 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from ..parallel import run_jobs
-from ..scenario import BUS_MODES, Scenario, ScenarioError, load_scenario
+from pyhil.parallel import run_jobs
+from pyhil.rig.scenario import BUS_MODES, Scenario, ScenarioError, load_scenario
+from pyhil.rig.trace import read_trace
+
 from . import baseline
 from .expect import SIGNAL_TOL, Expect, Verdict, judge
 from .junit import write_junit
@@ -41,9 +42,9 @@ class Job:
 
 def run_job(job: Job) -> dict[str, Any]:
     """One scenario run (in a worker process): its summary, or the error that stopped it."""
-    from ..canrig import CanRigError
-    from ..report import write_report
-    from ..runner import Loop
+    from pyhil.can.transport import CanRigError
+    from pyhil.report.run import write_report
+    from pyhil.rig.runner import Loop
 
     t0 = time.perf_counter()
     started = datetime.now(UTC).isoformat(timespec="seconds")
@@ -69,12 +70,8 @@ def discover(suite: Path) -> list[Path]:
 
 def read_signals(trace_csv: Path) -> tuple[dict[str, np.ndarray], str]:
     """The numeric signals the baseline keeps, and the energy mode of the first row."""
-    with trace_csv.open(newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        raise ScenarioError(f"{trace_csv}: empty trace")
-    cols = ("t_s", *SIGNAL_TOL)
-    return {k: np.array([float(r[k]) for r in rows]) for k in cols}, rows[0]["energy_mode"]
+    tr = read_trace(trace_csv)
+    return {k: tr[k] for k in ("t_s", *SIGNAL_TOL)}, str(tr["energy_mode"][0])
 
 
 def first_difference(a: Path, b: Path) -> str | None:
@@ -105,13 +102,13 @@ class Regression:
         self.update = update_baseline
         self.workers = workers or os.cpu_count() or 1
         self.scheduler = scheduler
-        from ..binding import load_library
+        from pyhil.controller.binding import load_library
 
         load_library()  # a missing controller library is a user error now, not in every worker
         self.paths = discover(suite)
         self.scenarios = [load_scenario(p) for p in self.paths]  # every file checked before any run
         if bus is not None and bus not in BUS_MODES:
-            from ..canrig import parse_bus
+            from pyhil.can.transport import parse_bus
 
             parse_bus(bus)  # a malformed interface string is a user error now, not after the first run
         self.baseline_dir = suite if suite.is_dir() else suite.parent
@@ -160,7 +157,8 @@ class Regression:
             return res
         e = sc.expect or Expect()
         summary = r["summary"]
-        signals, first_mode = read_signals(out_dir / "trace.csv")
+        signals, trace_mode = read_signals(out_dir / "trace.csv")
+        first_mode = summary.get("energy_mode_first") or trace_mode  # the trace's first row: before any step
         res.verdicts = judge(e, summary, first_mode, on_bus=bus != "ideal")
         if e.bit_exact_with is not None:
             res.verdicts.append(self._bit_exact(e.bit_exact_with, bus, out_dir, done))
