@@ -11,6 +11,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 OUT=${HIL_OUT:-results/hil}
+# The VM's run is stopped only after this long (s): a loaded or slow machine makes the
+# lockstep slower, never wrong, so the limit is only against a hang (CI stops at 90 min).
+HIL_VM_TIMEOUT=${HIL_VM_TIMEOUT:-4800}
 IFACE=${HIL_IFACE:-vcan0}
 PY=.venv/bin/python
 export MPLCONFIGDIR=${MPLCONFIGDIR:-/tmp/mpl-hil}
@@ -45,17 +48,29 @@ echo "hil-guest-exit=\$?"
 GUEST
   chmod +x "$guest"
   log=$(mktemp /tmp/hil-vm.XXXXXX.log)
-  PATH="$ROOT/.venv/bin:$PATH" timeout 1500 vng --disable-kvm --force-9p --memory 2G \
+  # A stale report must not pass for this run's: the old one goes before the VM starts.
+  rm -f "$ROOT/$OUT/hil_report.md" "$ROOT/$OUT/hil_checks.json"
+  set +e
+  PATH="$ROOT/.venv/bin:$PATH" timeout "$HIL_VM_TIMEOUT" vng --disable-kvm --force-9p --memory 2G \
     --run "$kernel" --user root --rwdir "$ROOT/$OUT" --rwdir /tmp --exec "$guest" 2>&1 | tee "$log"
+  vm=${PIPESTATUS[0]}
+  set -e
   code=$(sed -n 's/.*hil-guest-exit=\([0-9]*\).*/\1/p' "$log" | tail -n 1)
   rm -f "$guest"
-  if [ -z "$code" ]; then echo "hil: the VM did not finish the run (log: $log)" >&2; exit 1; fi
+  if [ -z "$code" ]; then
+    if [ "$vm" -eq 124 ]; then
+      echo "hil: the VM run was stopped after HIL_VM_TIMEOUT=$HIL_VM_TIMEOUT s (a loaded machine? raise it: make hil HIL_VM_TIMEOUT=9000; log: $log)" >&2
+    else
+      echo "hil: the VM did not finish the run (exit $vm; log: $log)" >&2
+    fi
+    exit 1
+  fi
   exit "$code"
 fi
 cat >&2 <<MSG
 hil: no SocketCAN vcan here and no way to make one.
   - on a kernel with CAN: sudo modprobe vcan && sudo ip link add vcan0 type vcan && sudo ip link set up vcan0
-  - on a kernel without CAN: make setup-vm (apt: qemu-system-x86 linux-image-amd64 busybox-static;
+  - on a kernel without CAN: make setup (apt: qemu-system-x86 linux-image-amd64 busybox-static;
     pip: virtme-ng), then make hil boots a Debian kernel under QEMU and runs there
   - with a USB CAN adapter: .venv/bin/python -m pyhil run SCENARIO --bus socketcan:can0 --out DIR
 MSG
