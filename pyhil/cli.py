@@ -270,9 +270,28 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _Stderr(logging.Handler):
+    """Writes to whatever sys.stderr is when a record comes (tests capture it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        sys.stderr.write(self.format(record) + "\n")
+
+
+def _log_to_stderr(level: str) -> None:
+    """pyhil's own diagnostics on stderr; not the root logger, so that the libraries'
+    (Dask's connection chatter) stay quiet."""
+    logger = logging.getLogger("pyhil")
+    logger.setLevel(level)
+    logger.propagate = False
+    if not any(isinstance(h, _Stderr) for h in logger.handlers):
+        h = _Stderr()
+        h.setFormatter(logging.Formatter("pyhil: %(message)s"))
+        logger.addHandler(h)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="pyhil: %(message)s", stream=sys.stderr)
+    _log_to_stderr(args.log_level.upper())
     try:
         return args.func(args)
     except UserError as exc:
