@@ -275,3 +275,19 @@ def test_the_shipped_suites_load_and_carry_criteria():
     for p in paths:
         e = load_scenario(p).expect
         assert e is not None and (e.maxima or e.bands or e.energy_modes or e.switches), p
+
+
+def test_an_edge_moved_by_a_step_is_no_change_but_one_moved_by_a_second_is():
+    """The comparison is a tube in time as well (`time_s`, 0.2 s): an engine start one
+    10 ms step later does not fail the 60 rpm tolerance, one a second later does."""
+    t = np.arange(0, 30, 0.01)
+    tr = {"t_s": t, **{k: np.zeros_like(t) for k in SIGNAL_TOL}}
+    tr["eng_spd_rpm"] = np.where(t >= 10.0, 1200.0, 0.0)
+    base = baseline.make(summary(), tr, "sim")
+
+    def moved(dt: float) -> str:
+        now = dict(tr, eng_spd_rpm=np.where(t >= 10.0 + dt, 1200.0, 0.0))
+        return {v.name: v.status for v in baseline.compare(base, summary(), now, Expect())[0]}["baseline.eng_spd_rpm"]
+
+    assert moved(0.01) == "pass" and moved(-0.01) == "pass" and moved(0.15) == "pass"
+    assert moved(1.0) == "fail"

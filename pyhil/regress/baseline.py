@@ -97,10 +97,12 @@ def compare(base: Mapping[str, Any], summary: Mapping[str, Any], trace: Mapping[
     changed: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     t_now = trace["t_s"]
     covered = bt <= t_now[-1] + 1e-6
+    shifts = (0.0, -e.time_tol_s, e.time_tol_s)
     for key, tol in e.signal_tol.items():
         b = np.asarray(base["trace"][key], dtype=float)
         n = np.interp(bt, t_now, trace[key])
-        diff = np.abs(n - b)
+        # A tube in time too: an edge (an engine start) moved by a step or so is no change.
+        diff = np.min([np.abs(np.interp(bt + d, t_now, trace[key]) - b) for d in shifts], axis=0)
         diff[~covered] = np.inf  # the run stopped before the baseline did
         worst = int(np.argmax(diff)) if diff.size else 0
         ok = diff.size == 0 or bool(diff[worst] <= tol)

@@ -18,6 +18,7 @@
     [expect.tolerance]               # baseline comparison: allowed change per signal or figure
     v_kmh = 0.5
     fuel_L_per_100km = 0.3
+    time_s = 0.2                     # a baseline point may match the run this much earlier or later
 
 Always checked, whatever the table says: the run completed, the safety monitor found
 nothing (unless `safety_violations_max` says otherwise), and every `[[fault]]` whose
@@ -44,6 +45,7 @@ SIGNAL_TOL = {"v_kmh": 0.5, "soc_pct": 0.05, "tm_trq_Nm": 60.0, "isg_trq_Nm": 60
 FIGURE_TOL = {"fuel_L_per_100km": 0.2, "elec_kWh_per_100km": 0.5, "soc_final_pct": 0.1,
               "v_err_rms_kmh": 0.05, "distance_km": 0.01, "engine_on_s": 2.0}
 SWITCH_TIME_TOL_S = 1.0
+TIME_TOL_S = 0.2  # a baseline point matches the run anywhere within +- this (edges may move a step)
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class Expect:
     signal_tol: dict[str, float] = field(default_factory=lambda: dict(SIGNAL_TOL))
     figure_tol: dict[str, float] = field(default_factory=lambda: dict(FIGURE_TOL))
     switch_time_tol_s: float = SWITCH_TIME_TOL_S
+    time_tol_s: float = TIME_TOL_S
 
 
 @dataclass(frozen=True)
@@ -108,10 +111,10 @@ def _switches(where: str, v: Any) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
-def _tolerances(where: str, table: Any) -> tuple[dict[str, float], dict[str, float], float]:
+def _tolerances(where: str, table: Any) -> tuple[dict[str, float], dict[str, float], float, float]:
     if not isinstance(table, Mapping):
         raise ScenarioError(f"{where} must be a table of signal = tolerance")
-    sig, fig, sw = dict(SIGNAL_TOL), dict(FIGURE_TOL), SWITCH_TIME_TOL_S
+    sig, fig, sw, tt = dict(SIGNAL_TOL), dict(FIGURE_TOL), SWITCH_TIME_TOL_S, TIME_TOL_S
     for key, v in table.items():
         tol = _number(f"{where}.{key}", v)
         if tol < 0:
@@ -122,10 +125,12 @@ def _tolerances(where: str, table: Any) -> tuple[dict[str, float], dict[str, flo
             fig[key] = tol
         elif key == "switch_time_s":
             sw = tol
+        elif key == "time_s":
+            tt = tol
         else:
-            known = ", ".join([*SIGNAL_TOL, *FIGURE_TOL, "switch_time_s"])
+            known = ", ".join([*SIGNAL_TOL, *FIGURE_TOL, "switch_time_s", "time_s"])
             raise ScenarioError(f"{where}: unknown signal or figure '{key}' (known: {known})")
-    return sig, fig, sw
+    return sig, fig, sw, tt
 
 
 def parse_expect(source: str, table: Mapping[str, Any] | None, buses: tuple[str, ...]) -> Expect:
@@ -155,7 +160,7 @@ def parse_expect(source: str, table: Mapping[str, Any] | None, buses: tuple[str,
                 raise ScenarioError(f"{where} = {v!r}: one of {', '.join(buses)}")
             kw[key] = v
         elif key == "tolerance":
-            kw["signal_tol"], kw["figure_tol"], kw["switch_time_tol_s"] = _tolerances(where, v)
+            kw["signal_tol"], kw["figure_tol"], kw["switch_time_tol_s"], kw["time_tol_s"] = _tolerances(where, v)
         else:
             known = ", ".join([*MAX_KEYS, *BAND_KEYS, "soc_min_pct", "soc_max_pct", "energy_modes", "switches",
                                "bit_exact_with", "tolerance"])
