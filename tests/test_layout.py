@@ -11,7 +11,8 @@ import pyhil
 
 PKG = Path(pyhil.__file__).parent
 ROOT = PKG.parent
-ORDER = ["errors", "resources", "controller", "can", "plant", "design", "rig", "report", "codegen", "tools", "cli"]
+ORDER = ["errors", "resources", "parallel", "controller", "can", "plant", "design", "rig", "report", "regress", "codegen",
+         "tools", "cli"]
 
 
 def layer(module: str) -> str:

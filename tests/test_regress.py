@@ -12,8 +12,8 @@ import pytest
 
 from pyhil.cli import main
 from pyhil.regress import baseline
-from pyhil.regress.expect import SIGNAL_TOL, Expect, judge, parse_expect
 from pyhil.regress.suite import first_difference
+from pyhil.rig.expect import SIGNAL_TOL, Expect, judge, parse_expect
 from pyhil.rig.scenario import ScenarioError
 
 # Rest, 10 s to 30 km/h, cruise, stop: at 1 Hz.

@@ -4,7 +4,7 @@ decimated trace) kept in the repository, and the comparison of a later run with 
 A baseline is `SUITE/baselines/NAME.BUS.json` (BUS: `ideal`, or `sim` for every
 frame-level run: `sim` and a CAN bus in lockstep give the same trace bit for bit).
 `pyhil regress SUITE --update-baseline` writes them; a normal run compares with the
-scenario's tolerances (`[expect.tolerance]`, defaults in pyhil.regress.expect) and
+scenario's tolerances (`[expect.tolerance]`, defaults in pyhil.rig.expect) and
 fails on a change larger than those, with a plot of the difference.
 """
 
@@ -17,9 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from pyhil.rig.expect import FIGURE_TOL, SIGNAL_TOL, Expect, Verdict
 from pyhil.rig.scenario import ScenarioError
-
-from .expect import FIGURE_TOL, SIGNAL_TOL, Expect, Verdict
 
 FORMAT = 1
 BASELINE_HZ = 1.0  # one point per second ...

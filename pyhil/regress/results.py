@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .expect import Verdict
+from pyhil.rig.expect import Verdict
 
 
 @dataclass

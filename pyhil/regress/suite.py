@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 
 from pyhil.parallel import run_jobs
+from pyhil.rig.expect import SIGNAL_TOL, Expect, Verdict, judge
 from pyhil.rig.scenario import BUS_MODES, Scenario, ScenarioError, load_scenario
 from pyhil.rig.trace import read_trace
 
 from . import baseline
-from .expect import SIGNAL_TOL, Expect, Verdict, judge
 from .junit import write_junit
 from .report import html_report, markdown, plot_baseline_diff
 from .results import ScenarioResult

@@ -23,7 +23,7 @@
     kind = "silence"
     target = "TMC"
     start_s = 20
-    [expect]                 # optional: pass criteria for `pyhil regress` (pyhil/regress/expect.py)
+    [expect]                 # optional: pass criteria for `pyhil regress` (pyhil/rig/expect.py)
     soc_final_pct = [40, 45]
 """
 
@@ -41,7 +41,7 @@ from pyhil.rig.cycles import Cycle, load_cycle
 from pyhil.rig.faultspec import FaultSpec, FaultSpecError, parse_faults
 
 if TYPE_CHECKING:
-    from pyhil.regress.expect import Expect
+    from pyhil.rig.expect import Expect
 
 UNLADEN_KG = 10300.0
 BUS_MODES = ("ideal", "sim")
@@ -93,7 +93,7 @@ def _check_fields(path: Path, doc: dict[str, Any]) -> None:
                 raise ScenarioError(f"{path}: field '{key}' must be a string")
             continue
         if key in ("fault", "expect"):
-            continue  # checked by pyhil.rig.faultspec once the cycle is known, and pyhil.regress.expect
+            continue  # checked by pyhil.rig.faultspec once the cycle is known, and pyhil.rig.expect
         if key not in SCHEMA:
             raise ScenarioError(f"{path}: unknown section or field '{key}' (known: {', '.join(SCHEMA)}, fault, expect)")
         if not isinstance(value, dict):
@@ -152,7 +152,7 @@ def load_scenario(path: Path | str) -> Scenario:
             faults = parse_faults(doc["fault"], load_dbc(), cycle.duration_s)
         except (FaultSpecError, DbcError) as exc:
             raise ScenarioError(f"{path}: {exc}") from None
-    from pyhil.regress.expect import parse_expect  # here: pyhil.regress imports this module
+    from pyhil.rig.expect import parse_expect  # here, not at the top: expect imports this module
 
     expect = parse_expect(str(path), doc.get("expect"), BUS_MODES)
     return Scenario(
