@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -74,7 +75,8 @@ def test_version(capsys):
         cli.main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip() == f"pyhil {pyhil.__version__}"
-    assert pyhil.__version__ == "0.1.0", "the installed distribution's version (pyproject.toml)"
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert pyhil.__version__ == project["version"], "the installed distribution's version"
 
 
 @pytest.mark.parametrize("hz", ["0", "-5", "1000", "100.5", "fast", "nan"])
