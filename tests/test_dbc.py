@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import logging
+import re
 import warnings
+from pathlib import Path
 
 import cantools
 
 from pyhil.can.busload import frame_bits, periodic_load, worst_case_bits
-from pyhil.can.dbc import DEFAULT_DBC, is_e2e, load_dbc
+from pyhil.can.dbc import DEFAULT_DBC, REQUIRED, REQUIRED_E2E, is_e2e, load_dbc
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_loads_without_warnings(caplog):
@@ -32,8 +36,19 @@ def test_every_message_periodic_and_11_bit():
 def test_safety_relevant_frames_are_protected():
     db = load_dbc()
     protected = {m.name for m in db.messages if is_e2e(m)}
-    assert {"VCU_PtCmd", "VCU_AuxCmd", "DRV_Pedal", "CHS_Speed", "TMC_Status", "TMC_Limits",
-            "ISG_Status", "ISG_Limits", "ECU_Status", "BMS_Status", "BMS_Limits"} <= protected
+    assert {
+        "VCU_PtCmd",
+        "VCU_AuxCmd",
+        "DRV_Pedal",
+        "CHS_Speed",
+        "TMC_Status",
+        "TMC_Limits",
+        "ISG_Status",
+        "ISG_Limits",
+        "ECU_Status",
+        "BMS_Status",
+        "BMS_Limits",
+    } <= protected
 
 
 def test_ids_ordered_by_priority():
@@ -65,11 +80,33 @@ def test_vectorised_frame_bits_equal_the_scalar_count():
     from pyhil.can.busstats import frame_bits_batch
 
     rng = random.Random(7)
-    rows = [(rng.randrange(0x800), bytes(rng.choice([0, 0xFF, rng.randrange(256)]) for _ in range(rng.randrange(9))))
-            for _ in range(3000)]
+    rows = [
+        (
+            rng.randrange(0x800),
+            bytes(rng.choice([0, 0xFF, rng.randrange(256)]) for _ in range(rng.randrange(9))),
+        )
+        for _ in range(3000)
+    ]
     ids = np.array([r[0] for r in rows])
     dlcs = np.array([len(r[1]) for r in rows])
     data = np.zeros((len(rows), 8), np.uint8)
     for i, (_, d) in enumerate(rows):
         data[i, : len(d)] = list(d)
     assert frame_bits_batch(ids, dlcs, data).tolist() == [frame_bits(i, d) for i, d in rows]
+
+
+def test_required_names_are_the_ones_the_code_uses():
+    """REQUIRED (what a user's DBC must keep) lists only what the core or the rig names,
+    and every message the core decodes or sends: the list may not grow stale either way."""
+    code = "\n".join(
+        p.read_text()
+        for d in ("firmware/vcu_c/core", "firmware/vcu_c/port", "pyhil")
+        for p in sorted((ROOT / d).rglob("*"))
+        if p.suffix in (".c", ".h", ".py") and "gen" not in p.relative_to(ROOT).parts and p.name != "dbc.py"
+    )
+    for msg, signals in REQUIRED.items():
+        assert re.search(rf"\b(PHSB_{msg.upper()}_|phsb_{msg.lower()}_|\"{msg}\")", code), msg
+        for sig in signals:
+            assert re.search(rf"\b{sig}\b", code), f"{msg}.{sig}"
+    assert set(REQUIRED) == {m.name for m in load_dbc().messages}
+    assert {m.name for m in load_dbc().messages if is_e2e(m)} == REQUIRED_E2E

@@ -44,8 +44,12 @@ def corrupt_copy(tmp_path: Path, name: str, line_no: int, new_line: str) -> Path
 
 
 def run_tables(data: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pyhil.codegen.tables", "--check", "--data-dir", str(data)],
-                          capture_output=True, text=True, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "pyhil.codegen.tables", "--check", "--data-dir", str(data)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
 
 
 def test_bad_number_names_file_and_line(tmp_path):
@@ -76,9 +80,71 @@ def test_dbc_loads_and_rejects_bad_files(tmp_path):
     bad.write_text(DEFAULT_DBC.read_text().replace("sync_seq : 0|16@1+", "sync_seq : 7|16@0+"))
     with pytest.raises(DbcError, match="little-endian"):
         load_dbc(bad)
-    bad.write_text("VERSION \"\"\nBO_ one X 8 Y @@@\n")
+    bad.write_text('VERSION ""\nBO_ one X 8 Y @@@\n')
     with pytest.raises(DbcError, match=r"bad\.dbc: cannot parse"):
         load_dbc(bad)
-    r = subprocess.run([sys.executable, "-m", "pyhil.codegen.dbc_c", "--check", "--dbc", str(bad)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "pyhil.codegen.dbc_c", "--check", "--dbc", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr and "bad.dbc" in r.stderr
+
+
+def _without(text: str, line_part: str) -> str:
+    kept = [ln for ln in text.splitlines() if line_part not in ln]
+    assert len(kept) < len(text.splitlines()), line_part
+    return "\n".join(kept) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("edit", "expected"),
+    [
+        (lambda t: _without(t, "SG_ brk_pedal_pml"), "DRV_Pedal: signal brk_pedal_pml missing"),
+        (lambda t: t.replace("BO_ 769 VCU_Diag", "BO_ 769 VCU_Diagnostics"), "message VCU_Diag missing"),
+        (
+            lambda t: t.replace("BO_ 256 ", "BO_ 258 "),
+            "VCU_PtCmd: the rig expects identifier 0x100, not 0x102",
+        ),
+        (lambda t: t.replace("BO_ 561 ", "BO_ 560 "), "share identifier 0x230"),
+    ],
+    ids=["signal", "message", "rig-id", "duplicate-id"],
+)
+def test_a_dbc_without_what_the_code_uses_is_refused_before_any_c_is_written(tmp_path, edit, expected):
+    """A DBC that lacks a message or signal the core and the rig use, or moves an
+    identifier the rig listens for, stops `make gen` and `pyhil` with the name, before
+    `make gen` writes C that would not compile (REQUIRED in pyhil/can/dbc.py)."""
+    bad = tmp_path / "edited.dbc"
+    bad.write_text(edit(DEFAULT_DBC.read_text()))
+    with pytest.raises(DbcError, match=expected):
+        load_dbc(bad)
+    gen = {p: p.read_bytes() for p in (ROOT / dbc_c.GEN_DIR).iterdir()}
+    r = subprocess.run(
+        [sys.executable, "-m", "pyhil.codegen.dbc_c", "--dbc", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert r.returncode == 2 and "Traceback" not in r.stderr and expected.split(":")[0] in r.stderr
+    assert {p: p.read_bytes() for p in (ROOT / dbc_c.GEN_DIR).iterdir()} == gen
+    r = subprocess.run(
+        [sys.executable, "-m", "pyhil", "busload", "--dbc", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert r.returncode != 0 and "Traceback" not in r.stderr and "edited.dbc" in r.stderr
+
+
+def test_removing_the_e2e_fields_of_a_protected_frame_is_refused(tmp_path):
+    text = DEFAULT_DBC.read_text()
+    start = text.index("BO_ 272 DRV_Pedal")
+    end = text.index("\n\n", start)
+    block = "\n".join(
+        ln for ln in text[start:end].splitlines() if "alive_counter" not in ln and "checksum" not in ln
+    )
+    bad = tmp_path / "edited.dbc"
+    bad.write_text(text[:start] + block + text[end:])
+    with pytest.raises(DbcError, match="DRV_Pedal: must keep its alive_counter and checksum"):
+        load_dbc(bad)
