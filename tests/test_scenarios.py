@@ -64,6 +64,7 @@ def test_bad_scenarios(tmp_path, text, needle):
     ("0,0\n1,x\n", "not a number"),
     ("0,0\n0,5\n", "increase strictly"),
     ("0,0\n1,500\n", "beyond"),
+    ("0,0\n1,2,5\n", ":3: 3 fields, the header has 2"),  # a decimal comma: 2,5 for 2.5
 ])
 def test_bad_cycles_name_file_and_line(tmp_path, rows, needle):
     csv = tmp_path / "c.csv"

@@ -46,6 +46,12 @@ def read_csv_columns(
             out: dict[str, list[float]] = {c: [] for c in columns + optional}
             for row in reader:
                 line = reader.line_num
+                if None in row:  # more fields than the header: a shifted row, e.g. "1,5" for 1.5
+                    n = len(header) + len(row[None])  # type: ignore[index]
+                    raise DataFileError(
+                        f"{path}:{line}: {n} fields, the header has {len(header)} "
+                        "(decimal commas? use a point: 1.5)"
+                    )
                 for c in columns + optional:
                     text = (row.get(c) or "").strip()
                     if text == "" and c in optional:
