@@ -81,3 +81,23 @@ def test_recorded_seeds_and_regressions_are_there():
     documented = set(re.findall(r"`seeds/\*/(regress_\w+)`", (FUZZ / "README.md").read_text()))
     assert regress == documented  # every regression input says what it was
     assert regress <= {p.name for p in (FUZZ / "seeds" / "calib").iterdir()}
+
+
+@pytest.mark.parametrize(
+    ("env", "message"),
+    [
+        ({"FUZZ_TARGETS": "frame"}, "no harness 'frame' (there are: frames calib safety)"),
+        ({"FUZZ_SECONDS": "abc"}, "FUZZ_SECONDS=abc: a whole number is expected"),
+        ({"FUZZ_RUNS": "1e6"}, "FUZZ_RUNS=1e6: a whole number is expected"),
+    ],
+)
+def test_make_fuzz_refuses_a_mistyped_setting_before_building(tmp_path, env, message):
+    """A typo in a harness name or a count stops `make fuzz` at once with what is wrong
+    (it used to build for minutes, then fail in libFuzzer or run nothing)."""
+    import os
+    import subprocess
+
+    r = subprocess.run(["bash", str(FUZZ / "run.sh")], capture_output=True, text=True,
+                       env={**os.environ, "FUZZ_OUT": str(tmp_path / "out"), **env})
+    assert r.returncode == 2 and message in r.stderr
+    assert not (tmp_path / "out").exists()

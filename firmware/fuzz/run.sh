@@ -32,6 +32,15 @@ CC=${CC:-clang}
 case "$CC" in *clang*) ;; *) CC=clang ;; esac # libFuzzer is clang's
 command -v "$CC" >/dev/null || { echo "fuzz: $CC missing: apt-get install clang (tools/setup.sh)" >&2; exit 1; }
 
+# Users type these on the command line: say what is wrong before building anything.
+for v in FUZZ_SECONDS FUZZ_RUNS FUZZ_MAX_SECONDS; do
+  case "${!v}" in '' | *[!0-9]*) [ -z "${!v}" ] || { echo "fuzz: $v=${!v}: a whole number is expected" >&2; exit 2; } ;; esac
+done
+HARNESSES="frames calib safety"
+for t in $FUZZ_TARGETS; do
+  case " $HARNESSES " in *" $t "*) ;; *) echo "fuzz: FUZZ_TARGETS: no harness '$t' (there are: $HARNESSES)" >&2; exit 2 ;; esac
+done
+
 FUZZ=firmware/fuzz
 mkdir -p "$OUT"
 # build.mk: incremental, one compiler at a time (the machine is shared)
@@ -83,7 +92,11 @@ for t in $FUZZ_TARGETS; do
   if [ -n "$FUZZ_WAIVE$FUZZ_ONLY" ] && [ -z "$FUZZ_FORK" ]; then
     ! grep -q 'waived (FUZZ_' "$log" || waived=" (met a waived finding: ${FUZZ_WAIVE}${FUZZ_ONLY:+ (only $FUZZ_ONLY)})"
   fi
-  if [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
+  if [ "$rc" -eq 72 ] && [ "$found" -eq 0 ] && grep -q 'libFuzzer: run interrupted' "$log"; then
+    # libFuzzer's exit code for SIGINT/SIGTERM: stopped, not a finding
+    echo "fuzz: $t: interrupted after ${execs:-?} executions in $secs s, 0 crashes, 0 violations so far (corpus $inputs inputs kept)"
+    exit 130
+  elif [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
     status=1
     echo "fuzz: $t: ${execs:-?} executions, FAILED (exit $rc, $found new artifact(s) in $artifacts)"
     grep -m3 -E 'VIOLATION|ERROR: AddressSanitizer|runtime error|ERROR: libFuzzer|SUMMARY' "$log" | sed 's/^/  /' || true
