@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import logging
 import os
@@ -161,6 +162,7 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
         status_flags = 0
         t_start = time.monotonic()
         t_next = t_start
+        sent_at: list[float] = []  # the rig's own send times: a starved rig explains a failure
         t_silent = t_start + seconds
         while time.monotonic() < t_silent + 1.0:
             now = time.monotonic()
@@ -173,6 +175,7 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
                 for name, sig in frames.items():
                     fid, data = codec.encode(name, sig)
                     rig.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                sent_at.append(now)
                 t_next += 0.01
             msg = rig.recv(timeout=0.002)
             if msg is not None and msg.arbitration_id == 0x300:
@@ -198,8 +201,21 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     safe_after = bool(after) and all(
         d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d
     ) and any(d.get("work_mode") == 0 for d in after if "work_mode" in d)
+    stopped = "stopped by SIGTERM" in report
+    gap_ms = round(1000.0 * max((b - a for a, b in itertools.pairwise(sent_at)), default=0.0), 1)
+    why = []
+    if not torque_while_driving:
+        why.append(f"no drive torque seen between 1.0 s and {seconds - 0.2:g} s"
+                   + (f" (the rig itself sent late: up to {gap_ms} ms between its 10 ms bursts, so the"
+                      " controller saw its inputs time out; a loaded machine)" if gap_ms > 50 else ""))
+    if not safe_after:
+        why.append("commands not all zero with work mode 0 after the rig fell silent")
+    if not stopped:
+        why.append("the controller did not report a clean stop on SIGTERM")
     return {
-        "pass": torque_while_driving and safe_after and "stopped by SIGTERM" in report,
+        "pass": not why,
+        "why": "; ".join(why),
+        "rig_send_gap_max_ms": gap_ms,
         "drove_with_torque": torque_while_driving,
         "safe_after_rig_silent": safe_after,
         "period_err_p50_us": stats.get("period_err_p50_us"),
@@ -545,7 +561,7 @@ def run(args: argparse.Namespace) -> int:
           f"controller death {'PASS' if checks['controller_death']['pass'] else 'FAIL'} "
           f"(noticed after {checks['controller_death']['noticed_after_ms']} ms, torque zero after "
           f"{checks['controller_death']['plant_torque_zero_after_ms']} ms); "
-          f"realtime {'PASS' if rt['pass'] else 'FAIL'} (period error p50 {rt['period_err_p50_us']} us, "
+          f"realtime {'PASS' if rt['pass'] else 'FAIL: ' + rt['why']} (period error p50 {rt['period_err_p50_us']} us, "
           f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']}); "
           f"faults {'PASS' if checks['faults']['pass'] else 'FAIL'}; "
           f"port {'PASS' if checks['port']['pass'] else 'FAIL'} (PtCmd per 10 ms {pf.get('ptcmd_per_10ms')}, "
