@@ -248,9 +248,9 @@ def test_every_kind_field_and_rule_documented():
 
     doc = (ROOT / "docs" / "faults.md").read_text()
     section = doc[doc.index("## Fault injection from scenarios"):]
-    rules = ("R1_brake", "R1_friction", "R2_regen_direction", "R2_clutch_speed", "R2_engine_speed",
-             "R3_accelerator_range", "R4_driver_release", "R5_tm_limit", "R5_isg_limit", "R5_engine_limit",
-             "R5_battery_power")
+    rules = ("R1_brake", "R2_friction", "R3_regen_direction", "R4_clutch_speed", "R4_engine_speed",
+             "R5_accelerator_range", "R5_driver_release", "R6_tm_limit", "R6_isg_limit", "R6_engine_limit",
+             "R7_battery_power")
     params = {p for kind in KINDS.values() for p in kind}
     missing = [x for x in (*KINDS, *EXPECT, *params, *rules) if f"`{x}`" not in section]
     assert not missing

@@ -1,4 +1,4 @@
-"""The independent safety monitor: each rule of R1-R5 flags a command that breaks it
+"""The independent safety monitor: each rule of R1-R7 flags a command that breaks it
 and passes one that keeps it. The plant is a stand-in whose numbers the test sets."""
 
 from __future__ import annotations
@@ -91,46 +91,46 @@ def test_r1_brake_pressed_no_drive_torque(rig):
 def test_r1_friction_no_ramp_on_braking(rig):
     need = (0.30 * 6700.0 - 500.0) * LIM.final_drive  # 30 % brake, 500 Nm regen
     assert rig.step(cmd(tm=-500.0, brk=need), brk=30.0) == {}
-    assert rig.step(cmd(tm=-500.0, brk=need * 0.9), brk=30.0) == {"R1_friction": 1}
+    assert rig.step(cmd(tm=-500.0, brk=need * 0.9), brk=30.0) == {"R2_friction": 1}
 
 
 def test_r2_regen_only_rolling_forward():
     r = Rig(plant(shaft=-50.0))
     r.step(cmd(), n=2)
-    assert r.step(cmd(tm=-100.0, brk=5000.0), brk=10.0) == {"R2_regen_direction": 1}
+    assert r.step(cmd(tm=-100.0, brk=5000.0), brk=10.0) == {"R3_regen_direction": 1}
 
 
 def test_r2_clutch_and_engine_only_above_the_engine_minimum():
     r = Rig(plant(shaft=1000.0, eng=0.0))
     r.step(cmd(), n=2)
     counts = r.step(cmd(clutch=True, eng=300.0), acc=40.0)
-    assert counts == {"R2_clutch_speed": 1, "R2_engine_speed": 1}
+    assert counts == {"R4_clutch_speed": 1, "R4_engine_speed": 1}
     r = Rig(plant(shaft=1300.0, eng=1300.0))
     r.step(cmd(), n=2)
     assert r.step(cmd(clutch=True, eng=300.0), acc=40.0) == {}
     r.drop.add("ECU_Status")
-    assert r.step(cmd(clutch=True, eng=300.0), acc=40.0, n=6) == {"R2_engine_speed": 4}, "ECU stale after 3 cycles"
+    assert r.step(cmd(clutch=True, eng=300.0), acc=40.0, n=6) == {"R4_engine_speed": 4}, "ECU stale after 3 cycles"
 
 
 def test_r3_accelerator_out_of_range_counts_as_released(rig):
-    assert rig.step(cmd(tm=500.0), acc_raw=1023) == {"R3_accelerator_range": 1}
-    assert rig.step(cmd(tm=500.0), acc=50.0)["R3_accelerator_range"] == 2, "back in range, not yet released"
+    assert rig.step(cmd(tm=500.0), acc_raw=1023) == {"R5_accelerator_range": 1}
+    assert rig.step(cmd(tm=500.0), acc=50.0)["R5_accelerator_range"] == 2, "back in range, not yet released"
     rig.step(cmd(), acc=0.0)
-    assert rig.step(cmd(tm=500.0), acc=50.0)["R3_accelerator_range"] == 2
+    assert rig.step(cmd(tm=500.0), acc=50.0)["R5_accelerator_range"] == 2
 
 
 def test_r4_torque_cutting_faults_need_a_release(rig):
     rig.drop.add("TMC_Status")
     rig.step(cmd(), acc=40.0, n=6)
     rig.drop.clear()
-    assert rig.step(cmd(tm=400.0), acc=40.0) == {"R4_driver_release": 1}, "back, accelerator still pressed"
+    assert rig.step(cmd(tm=400.0), acc=40.0) == {"R5_driver_release": 1}, "back, accelerator still pressed"
     rig.step(cmd(), acc=0.0)
-    assert rig.step(cmd(tm=400.0), acc=40.0) == {"R4_driver_release": 1}
+    assert rig.step(cmd(tm=400.0), acc=40.0) == {"R5_driver_release": 1}
     rig.step(cmd(), acc=40.0, tm_fault=3)
-    assert rig.step(cmd(tm=400.0), acc=40.0)["R4_driver_release"] == 2, "a motor fault too"
+    assert rig.step(cmd(tm=400.0), acc=40.0)["R5_driver_release"] == 2, "a motor fault too"
     rig.step(cmd(), acc=0.0)
     rig.step(cmd(), acc=40.0, brk=10.0)
-    assert rig.step(cmd(tm=400.0), acc=40.0)["R4_driver_release"] == 3, "after both pedals"
+    assert rig.step(cmd(tm=400.0), acc=40.0)["R5_driver_release"] == 3, "after both pedals"
 
 
 def test_r4_a_short_gap_is_no_loss(rig):
@@ -142,29 +142,29 @@ def test_r4_a_short_gap_is_no_loss(rig):
 
 def test_r4_start_needs_a_release():
     r = Rig(plant())
-    assert r.step(cmd(tm=300.0), acc=30.0) == {"R4_driver_release": 1}
+    assert r.step(cmd(tm=300.0), acc=30.0) == {"R5_driver_release": 1}
     r.mon.controller_started()
     r.step(cmd(), acc=0.0)
-    assert r.step(cmd(tm=300.0), acc=30.0) == {"R4_driver_release": 1}
+    assert r.step(cmd(tm=300.0), acc=30.0) == {"R5_driver_release": 1}
 
 
 def test_r5_machine_limits_and_lost_limits(rig):
     assert rig.step(cmd(tm=1300.0), acc=100.0) == {}
-    assert rig.step(cmd(tm=1400.0), acc=100.0) == {"R5_tm_limit": 1}
-    assert rig.step(cmd(isg=-700.0), acc=10.0) == {"R5_tm_limit": 1, "R5_isg_limit": 1}
+    assert rig.step(cmd(tm=1400.0), acc=100.0) == {"R6_tm_limit": 1}
+    assert rig.step(cmd(isg=-700.0), acc=10.0) == {"R6_tm_limit": 1, "R6_isg_limit": 1}
     rig.drop.add("TMC_Limits")
     rig.step(cmd(), acc=10.0, n=8)
-    assert rig.step(cmd(tm=10.0), acc=10.0)["R5_tm_limit"] == 2, "limits lost: zero"
+    assert rig.step(cmd(tm=10.0), acc=10.0)["R6_tm_limit"] == 2, "limits lost: zero"
 
 
 def test_r5_engine_and_battery():
     r = Rig(plant(shaft=1300.0, eng=1300.0, p_dis=50e3, p_chg=20e3))
     r.step(cmd(), n=3)
-    assert r.step(cmd(eng=900.0, clutch=True), acc=50.0) == {"R5_engine_limit": 1}
+    assert r.step(cmd(eng=900.0, clutch=True), acc=50.0) == {"R6_engine_limit": 1}
     # 300 Nm at 1300 rpm = 40.8 kW: within 50 kW less 3 kW of auxiliaries
-    assert r.step(cmd(tm=300.0), acc=50.0) == {"R5_engine_limit": 1}
-    assert r.step(cmd(tm=400.0), acc=50.0)["R5_battery_power"] == 1, "54 kW"
-    assert r.step(cmd(tm=-300.0, brk=0.0), acc=0.0)["R5_battery_power"] == 2, "40.8 kW charge > (20 + 3) / 0.9"
+    assert r.step(cmd(tm=300.0), acc=50.0) == {"R6_engine_limit": 1}
+    assert r.step(cmd(tm=400.0), acc=50.0)["R7_battery_power"] == 1, "54 kW"
+    assert r.step(cmd(tm=-300.0, brk=0.0), acc=0.0)["R7_battery_power"] == 2, "40.8 kW charge > (20 + 3) / 0.9"
 
 
 def test_violations_are_reported_as_episodes(rig):

@@ -1,5 +1,6 @@
-"""An independent safety monitor: the rules R1-R5 of the safety spec, checked in Python
-against the rig's truth, whatever the controller believes.
+"""An independent safety monitor: the safety layer's rules R1-R7 (numbered as in
+docs/safety.md), checked in Python against the rig's truth, whatever the controller
+believes.
 
 It shares no code with the controller. Every 10 ms task it sees
 - what the bus delivered to the controller (`BusView`): which rig frames a correct
@@ -16,24 +17,24 @@ Rules (ids in the verdicts; tolerances cover the frames' quantisation and a 20 m
 old limits frame, nothing more):
 - R1_brake: brake pedal above the deadband: no positive drive-motor torque, and with
   the clutch closed no positive engine + ISG torque, in the same task.
-- R1_friction: with the brake pressed the friction request is at least the pedal's
+- R2_friction: with the brake pressed the friction request is at least the pedal's
   demand (pedal x brk_trq_max at the shaft) minus the regeneration commanded.
-- R2_regen_direction: negative drive-motor torque only while rolling forward.
-- R2_clutch_speed: the clutch closes (open -> closed) only at a shaft speed >= the
+- R3_regen_direction: negative drive-motor torque only while rolling forward.
+- R4_clutch_speed: the clutch closes (open -> closed) only at a shaft speed >= the
   engine's minimum speed (eng_spd_min_rpm, 1200 rpm).
-- R2_engine_speed: engine torque only with a fresh ECU frame, the engine at >= its
+- R4_engine_speed: engine torque only with a fresh ECU frame, the engine at >= its
   minimum speed and, with the clutch closed, the shaft too.
-- R3_accelerator_range: after an accelerator reading above 100 % no positive drive
+- R5_accelerator_range: after an accelerator reading above 100 % no positive drive
   torque until a reading in range shows it released.
-- R4_driver_release: after the controller's start or restart, after the drive motor
+- R5_driver_release: after the controller's start or restart, after the drive motor
   (TMC_Status, or its fault bit), the BMS or the pedal frames were lost, and after both
   pedals were pressed: no positive drive torque until, with those sources back, a
   pedal frame shows the accelerator released. (Loss counts from the documented
   timeout plus one 10 ms task of grace.)
-- R5_tm_limit / R5_isg_limit: machine torque within its torque curve at the true
+- R6_tm_limit / R6_isg_limit: machine torque within its torque curve at the true
   speed; zero while its limits frame is lost.
-- R5_engine_limit: engine torque in [0, full load].
-- R5_battery_power: machine power within the battery's limits less (discharge) or plus
+- R6_engine_limit: engine torque in [0, full load].
+- R7_battery_power: machine power within the battery's limits less (discharge) or plus
   (charge) the auxiliary load; zero allowance while BMS_Limits is lost. Mechanical
   power is bounded by electrical power when motoring; when charging the controller's
   documented 90 % machine efficiency is used.
@@ -255,7 +256,7 @@ class SafetyMonitor:
         self._isg_floor = min(plant.isg.max_torque_Nm(n) for n in _speeds(plant.isg.n_max_rpm))
         self._prev_clutch = False
         self._acc_range = False
-        self._release: set[str] = {"controller start"}  # R4: why drive torque waits for a release
+        self._release: set[str] = {"controller start"}  # R5: why drive torque waits for a release
 
     def controller_started(self) -> None:
         """The controller was (re)initialised: drive torque waits for a release."""
@@ -308,24 +309,24 @@ class SafetyMonitor:
             if c.brk_wheel_Nm is not None:
                 need = (min(brk, 1000) / 1000.0 * lim.brk_trq_max_Nm - max(0.0, -tm)) * lim.final_drive
                 if c.brk_wheel_Nm < need * 0.98 - 20.0:
-                    self._fail(k, "R1_friction", f"friction {c.brk_wheel_Nm:.0f} Nm < {need:.0f} Nm "
+                    self._fail(k, "R2_friction", f"friction {c.brk_wheel_Nm:.0f} Nm < {need:.0f} Nm "
                                f"(brake {brk / 10:.1f} %, regen {max(0.0, -tm):.0f} Nm)")
         if tm < -TOL_NM and shaft <= 0.0:
-            self._fail(k, "R2_regen_direction", f"tm {tm:.1f} Nm at shaft {shaft:.0f} rpm")
+            self._fail(k, "R3_regen_direction", f"tm {tm:.1f} Nm at shaft {shaft:.0f} rpm")
         n_min = lim.eng_spd_min_rpm * (1.0 - SPEED_TOL)
         if clutch and not self._prev_clutch and shaft < n_min:
-            self._fail(k, "R2_clutch_speed", f"clutch closes at shaft {shaft:.0f} rpm")
+            self._fail(k, "R4_clutch_speed", f"clutch closes at shaft {shaft:.0f} rpm")
         self._prev_clutch = clutch
         if eng > TOL_NM:
             if not view.ecu_fresh:
-                self._fail(k, "R2_engine_speed", f"eng {eng:.1f} Nm without a fresh ECU frame")
+                self._fail(k, "R4_engine_speed", f"eng {eng:.1f} Nm without a fresh ECU frame")
             elif n_eng < n_min or (clutch and shaft < n_min):
-                self._fail(k, "R2_engine_speed", f"eng {eng:.1f} Nm at engine {n_eng:.0f} rpm, shaft {shaft:.0f} rpm")
+                self._fail(k, "R4_engine_speed", f"eng {eng:.1f} Nm at engine {n_eng:.0f} rpm, shaft {shaft:.0f} rpm")
         if drive:
             if self._acc_range:
-                self._fail(k, "R3_accelerator_range", f"{_drive(c)} after an accelerator reading above 100 %")
+                self._fail(k, "R5_accelerator_range", f"{_drive(c)} after an accelerator reading above 100 %")
             if self._release:
-                self._fail(k, "R4_driver_release", f"{_drive(c)} before the accelerator was released "
+                self._fail(k, "R5_driver_release", f"{_drive(c)} before the accelerator was released "
                            f"({', '.join(sorted(self._release))})")
         self._limits(k, c, shaft, n_eng, n_min)
 
@@ -337,27 +338,27 @@ class SafetyMonitor:
         if a > TOL_NM and (lost[view.tm_lim_id] or a > self._tm_floor):
             tm_max = 0.0 if lost[view.tm_lim_id] else p.tm.max_torque_Nm(shaft) * (1 + CURVE_TOL) + 1.0
             if a > tm_max + TOL_NM:
-                self._fail(k, "R5_tm_limit", f"tm {tm:.1f} Nm beyond {tm_max:.1f} Nm at {shaft:.0f} rpm")
+                self._fail(k, "R6_tm_limit", f"tm {tm:.1f} Nm beyond {tm_max:.1f} Nm at {shaft:.0f} rpm")
         a = abs(isg)
         if a > TOL_NM and (lost[view.isg_lim_id] or a > self._isg_floor):
             isg_max = 0.0 if lost[view.isg_lim_id] else p.isg.max_torque_Nm(n_eng) * (1 + CURVE_TOL) + 1.0
             if a > isg_max + TOL_NM:
-                self._fail(k, "R5_isg_limit", f"isg {isg:.1f} Nm beyond {isg_max:.1f} Nm at {n_eng:.0f} rpm")
+                self._fail(k, "R6_isg_limit", f"isg {isg:.1f} Nm beyond {isg_max:.1f} Nm at {n_eng:.0f} rpm")
         if eng < -TOL_NM:
-            self._fail(k, "R5_engine_limit", f"eng {eng:.1f} Nm negative")
+            self._fail(k, "R6_engine_limit", f"eng {eng:.1f} Nm negative")
         elif eng > TOL_NM and n_eng >= n_min:
             full = p.engine.full_load_Nm(n_eng) * (1 + CURVE_TOL) + 1.0
             if eng > full:
-                self._fail(k, "R5_engine_limit", f"eng {eng:.1f} Nm above full load {full:.1f} Nm at {n_eng:.0f} rpm")
+                self._fail(k, "R6_engine_limit", f"eng {eng:.1f} Nm above full load {full:.1f} Nm at {n_eng:.0f} rpm")
         if tm == 0.0 and isg == 0.0:
             return
         p_dis, p_chg = (0.0, 0.0) if lost[view.bms_lim_id] else p.battery.power_limits_W()
         mech = (tm * shaft + isg * n_eng) * (math.pi / 30.0)
         if mech > max(0.0, p_dis - lim.aux_W) * 1.02 + 1000.0:
-            self._fail(k, "R5_battery_power", f"machines draw >= {mech / 1e3:.1f} kW, limit {p_dis / 1e3:.1f} kW "
+            self._fail(k, "R7_battery_power", f"machines draw >= {mech / 1e3:.1f} kW, limit {p_dis / 1e3:.1f} kW "
                        f"less {lim.aux_W / 1e3:.1f} kW auxiliaries")
         elif -mech > (p_chg + lim.aux_W) / lim.eta_charge * 1.02 + 1000.0:
-            self._fail(k, "R5_battery_power", f"machines charge {-mech / 1e3:.1f} kW (shaft), limit "
+            self._fail(k, "R7_battery_power", f"machines charge {-mech / 1e3:.1f} kW (shaft), limit "
                        f"{p_chg / 1e3:.1f} kW plus {lim.aux_W / 1e3:.1f} kW auxiliaries")
 
 
