@@ -87,11 +87,17 @@ def cmd_run(args: argparse.Namespace) -> int:
                     "range_errors)", s["range_errors"])
     if not s["complete"]:
         log.warning("interrupted at %s s: partial trace and summary (complete=false) in %s", s["sim_s"], args.out)
+    written = "summary.json, trace.csv"
+    if args.trace_format == "mf4":
+        from pyhil.rig.mdf import write_mdf
+
+        write_mdf(args.out / "trace.csv", args.out / "trace.mf4", f"pyhil run {sc.name} on {bus}")
+        written += ", trace.mf4"
     report = None if args.no_report else write_report(args.out)
     print(f"{s['distance_km']:.2f} km, {s['fuel_L_per_100km']} L/100 km, {s['elec_kWh_per_100km']} kWh/100 km, "
           f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
           f"{len(s['mode_switches'])} energy-mode switches, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
-    print(f"wrote {args.out}/summary.json, trace.csv" + (f", {report}" if report else ""))
+    print(f"wrote {args.out}/{written}" + (f", {report}" if report else ""))
     return 0 if s["complete"] else 130
 
 
@@ -215,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "those of an earlier run)")
     r.add_argument("--trace-hz", type=_trace_hz, metavar="HZ",
                    help=f"trace.csv rate, {TRACE_HZ_MIN:g} to {TRACE_HZ_MAX:g} Hz (default: the scenario's, else 10)")
+    r.add_argument("--trace-format", choices=("csv", "mf4"), default="csv",
+                   help="mf4: also trace.mf4 (ASAM MDF 4, units, modes as text; needs asammdf, "
+                   "pip install 'pyhil[mdf]'); trace.csv is always written (default csv)")
     r.add_argument("--no-report", action="store_true", help="skip the plots and report.md")
     r.add_argument("--quiet", action="store_true", help="no progress bar (there is none when stderr is no terminal)")
     r.set_defaults(func=cmd_run)

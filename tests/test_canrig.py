@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,13 +13,17 @@ import can
 import cantools
 import pytest
 
+from pyhil.can.dbc import SYNC_ID, load_dbc
 from pyhil.can.transport import CanRigError, VirtualController, parse_bus, vcu_program
 from pyhil.rig.cycles import Cycle
+from pyhil.rig.nodes import RIG_MESSAGES
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
 from pyhil.tools.hil import VOLATILE, garbage
 
 ROOT = Path(__file__).resolve().parent.parent
+RIG_IDS = [load_dbc().get_message_by_name(n).frame_id for n in RIG_MESSAGES]
+FROM_VCU = {m.frame_id for m in load_dbc().messages if m.senders == ["VCU"]}
 
 
 def scenario(seconds: float = 25.0):
@@ -44,11 +49,21 @@ def test_virtual_bus_agrees_with_sim_and_logs_frames(tmp_path, sim_run, lib):
     b = res.bus_stats
     assert b["frames_per_s_avg"] == pytest.approx(1020, abs=1), "13 messages plus RIG_Sync"
     db = cantools.database.load_file(str(ROOT / "pyhil" / "can" / "phsb.dbc"))
+    t_run = time.time()
     for log in ("frames.log", "frames.blf"):
         msgs = list(can.LogReader(str(tmp_path / log)))
         assert len(msgs) == b["frames"]
         decoded = db.decode_message(msgs[50].arbitration_id, bytes(msgs[50].data))
         assert decoded, f"{log} decodes against the DBC"
+        # Direction as the rig sees it: its own frames Tx, the controller's Rx.
+        assert {m.arbitration_id for m in msgs if m.is_rx} == FROM_VCU, log
+        assert {m.arbitration_id for m in msgs if not m.is_rx} == {SYNC_ID} | set(RIG_IDS), log
+        # Times: the run's start on the wall clock plus the lockstep's simulated time.
+        t0 = msgs[0].timestamp
+        assert t_run - 3600 < t0 <= t_run, f"{log}: a real date, not 1970"
+        assert msgs[-1].timestamp - t0 == pytest.approx(res.summary["sim_s"], abs=0.011), log
+    with can.BLFReader(str(tmp_path / "frames.blf")) as r:
+        assert r.start_timestamp is not None and t_run - 3600 < r.start_timestamp <= r.stop_timestamp
 
 
 def test_injected_garbage_does_not_disturb_the_controller(tmp_path, sim_run, lib, monkeypatch):

@@ -37,7 +37,7 @@ stamp=.venv/.pyhil-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing the pyhil package and its dependencies into .venv"
   { .venv/bin/python -m pip install -q --upgrade pip &&
-    .venv/bin/python -m pip install -q -e '.[dev,hil]'; } >.venv/pip.log 2>&1 ||
+    .venv/bin/python -m pip install -q -e '.[dev,hil,mdf]'; } >.venv/pip.log 2>&1 ||
     { cat .venv/pip.log >&2; echo "setup: pip install failed (log above)" >&2; exit 1; }
   touch "$stamp"
 fi

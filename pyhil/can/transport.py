@@ -176,6 +176,10 @@ class CanTransport:
         self.bus = self.monitor = None
         self.loggers: list = []
         self._sync_step = -1
+        # Log times: the run's start on the wall clock (ms) plus simulated time, so a BLF
+        # header carries a real date and frame times stay those of the lockstep.
+        self.log_t0 = int(time.time() * 1000) / 1000
+        self._sent: dict[tuple[int, bytes], int] = {}  # the rig's frames not yet logged: Tx
         self.replies_seen = 0
         try:
             self.bus = open_bus(self.interface, self.channel, self.bitrate)
@@ -242,10 +246,13 @@ class CanTransport:
         if self.inject is not None:
             frames = frames + list(self.inject(step))
         try:
+            sent = self._sent
             for fid, data in frames:
                 send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-            send(can.Message(arbitration_id=SYNC_ID, data=(step & 0xFFFF).to_bytes(2, "little"),
-                             is_extended_id=False))
+                sent[fid, data] = sent.get((fid, data), 0) + 1
+            sync = (step & 0xFFFF).to_bytes(2, "little")
+            send(can.Message(arbitration_id=SYNC_ID, data=sync, is_extended_id=False))
+            sent[SYNC_ID, sync] = sent.get((SYNC_ID, sync), 0) + 1
         except can.CanError as exc:
             raise CanRigError(f"send on {self.interface}:{self.channel} failed: {exc}") from None
         replies: list[tuple[int, bytes]] = []
@@ -300,7 +307,16 @@ class CanTransport:
                 step, order = self._sync_step + 1, 0
             t = step * 0.01
             self.stats.add(t, order, fid, data)
-            msg.timestamp, msg.channel = t, self.channel  # logged in simulated time
+            # Direction as the rig sees it: what it sent is Tx, everything else (the
+            # controller, any other node) Rx. The kernel flags every local frame alike.
+            n = self._sent.get((fid, data), 0)
+            if n:
+                if n == 1:
+                    del self._sent[fid, data]
+                else:
+                    self._sent[fid, data] = n - 1
+            msg.is_rx = n == 0
+            msg.timestamp, msg.channel = self.log_t0 + t, self.channel  # the lockstep's time
             for log in self.loggers:
                 log.on_message_received(msg)
 

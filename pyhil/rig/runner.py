@@ -53,7 +53,7 @@ from pyhil.rig.trace import TraceWriter
 DT_S = 0.01
 COAST_EXTRA_STEPS = 3  # after a controller death: the command timeout, then this many steps
 # Every file a run or its report may write (pyhil.report.run writes the report's).
-RUN_FILES = ("summary.json", "trace.csv", "bus_stats.json", "frames.blf", "frames.log")
+RUN_FILES = ("summary.json", "trace.csv", "trace.mf4", "bus_stats.json", "frames.blf", "frames.log")
 REPORT_FILES = ("report.md", "velocity.png", "power.png", "torques.png", "soc_mode.png", "engine_points.png",
                 "consumption.png", "bus_load.png")
 
