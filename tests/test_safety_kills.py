@@ -748,3 +748,128 @@ def test_braking_with_the_clutch_closed_takes_a_motoring_isg_off():
     s.rx(tm_spd_rpm=1500, eng_spd_rpm=1500, brk_pedal_pml=400)
     o = s.tx(clutch_closed=1, eng_on=1, eng_spd_req_rpm=1500, isg_trq_dNm=500)
     assert o.clutch_closed == 1 and o.isg_trq_dNm == 0 and o.eng_trq_dNm == 0
+
+
+# R7 at its exact edges. The layer works in whole watts (docs/safety.md, R7): the power
+# of a torque is trunc(dNm x rpm x 10472 / 10^6) W, the electric power that divided by
+# eta (motoring) or multiplied by it (generating) with truncation, the margin 500 W plus
+# trunc(3 % of the power moved). Written again here from that statement, so the tests
+# can put a command on the limit to the watt: at the limit it passes, one watt over it
+# is trimmed (mutants: > for >=, the margin's 100 changed, a 0 W limit made 1 W).
+
+
+def _tdiv(a: int, b: int) -> int:
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b > 0) else -q
+
+
+def fw_elec_w(trq_dNm: int, rpm: int) -> int:
+    m = _tdiv(trq_dNm * rpm * 10472, 1_000_000)
+    return _tdiv(m * 100, CAL.eta_elec_pct) if m > 0 else _tdiv(m * CAL.eta_elec_pct, 100)
+
+
+def fw_tol_w(p_tm_w: int, p_isg_w: int = 0) -> int:
+    return TOL_W + _tdiv((abs(p_tm_w) + abs(p_isg_w)) * CAL.bms_pwr_tol_pct, 100)
+
+
+def first_torque(pred, rpm: int, torques) -> int:
+    """The first torque of `torques` whose electric power at `rpm` meets `pred(p)`."""
+    return next(t for t in torques if pred(fw_elec_w(t, rpm)))
+
+
+RPM = 90  # about 1 W per dNm: the powers step finely
+
+
+def test_discharge_exactly_at_the_limit_passes_one_watt_over_is_trimmed():
+    dis = 4000 - AUX_W
+    at = first_torque(lambda p: p == dis + fw_tol_w(p), RPM, range(100, 1500))
+    over = first_torque(lambda p: p > dis + fw_tol_w(p), RPM, range(at + 1, 1500))
+    assert fw_elec_w(over, RPM) - dis - fw_tol_w(fw_elec_w(over, RPM)) == 1, "one watt over"
+    for want, kept in ((at, True), (over, False)):
+        s = released_layer(tm_spd_rpm=RPM, p_dis_max_hW=40)
+        s.rx(tm_spd_rpm=RPM, p_dis_max_hW=40)
+        got = s.tx(tm_trq_dNm=want).tm_trq_dNm
+        assert (got == want) == kept, (want, got)
+
+
+def test_charge_exactly_at_the_limit_passes_one_watt_over_is_trimmed():
+    chg = 4000 + AUX_W
+    at = first_torque(lambda p: p == -(chg + fw_tol_w(p)), RPM, range(-100, -30000, -1))
+    over = first_torque(lambda p: p < -(chg + fw_tol_w(p)), RPM, range(at - 1, -30000, -1))
+    for want, kept in ((at, True), (over, False)):
+        s = released_layer(tm_spd_rpm=RPM, p_chg_max_hW=40)
+        s.rx(tm_spd_rpm=RPM, p_chg_max_hW=40)
+        got = s.tx(tm_trq_dNm=want).tm_trq_dNm
+        assert (got == want) == kept, (want, got)
+
+
+def test_a_discharge_limit_below_the_auxiliary_load_leaves_nothing_for_the_machines():
+    """p_dis 2 kW < the 3 kW auxiliary load: the machines get 0 W, not 1 W: the margin
+    alone passes, one watt more is trimmed (mutant: the floor at 0 made 1)."""
+    at = first_torque(lambda p: p == fw_tol_w(p), RPM, range(10, 3000))
+    over = first_torque(lambda p: p == fw_tol_w(p) + 1, RPM, range(at, 3000))
+    for want, kept in ((at, True), (over, False)):
+        s = released_layer(tm_spd_rpm=RPM, p_dis_max_hW=20)
+        s.rx(tm_spd_rpm=RPM, p_dis_max_hW=20)
+        assert (s.tx(tm_trq_dNm=want).tm_trq_dNm == want) == kept, want
+
+
+LOST_BMS_LIM = SRC_ALL & ~Src.BMS_LIM
+
+
+def test_lost_battery_limits_ignore_the_stale_values_a_port_passes():
+    """A port may keep the last received limits in its inputs and only clear the valid
+    bit: R7 then allows 0 W both ways, whatever the values say (mutants: the valid check
+    forced true). The inputs say 300 kW."""
+    s = released_layer(eng_spd_rpm=1500)
+    s.rx(eng_spd_rpm=1500, valid=LOST_BMS_LIM)
+    assert s.tx(isg_trq_dNm=600, eng_spd_req_rpm=1500, eng_on=1).isg_trq_dNm == 0, "no cranking draw"
+    s = released_layer()
+    s.rx(valid=LOST_BMS_LIM)
+    assert s.tx(tm_trq_dNm=-2000).tm_trq_dNm == 0, "no regeneration"
+
+
+def test_lost_battery_limits_allow_the_margin_and_not_one_watt_more():
+    """With the limits lost the allowance is 0 W plus the margin, both ways (mutants:
+    the lost limits made 1 W)."""
+    at = first_torque(lambda p: p == -fw_tol_w(p), RPM, range(-10, -3000, -1))
+    over = first_torque(lambda p: p == -fw_tol_w(p) - 1, RPM, range(at, -3000, -1))
+    for want, kept in ((at, True), (over, False)):
+        s = released_layer(tm_spd_rpm=RPM)
+        s.rx(tm_spd_rpm=RPM, valid=LOST_BMS_LIM)
+        assert (s.tx(tm_trq_dNm=want).tm_trq_dNm == want) == kept, want
+    n_eng = 1010  # the ISG cranking the APU: drive torque is cut anyway (R5)
+    over = first_torque(lambda p: p == fw_tol_w(p) + 1, n_eng, range(1, 3000))
+    at = over - 1  # ~12 W per dNm here: the torque below is the last inside
+    assert fw_elec_w(at, n_eng) <= fw_tol_w(fw_elec_w(at, n_eng))
+    for want, kept in ((at, True), (over, False)):
+        s = released_layer(eng_spd_rpm=n_eng)
+        s.rx(eng_spd_rpm=n_eng, valid=LOST_BMS_LIM)
+        got = s.tx(isg_trq_dNm=want, eng_spd_req_rpm=n_eng, eng_on=1).isg_trq_dNm
+        assert (got == want) == kept, (want, got)
+
+
+def test_a_clutched_isg_is_judged_at_the_shaft_speed():
+    """Clutch closed, the ISG turns with the shaft (1250 rpm): its draw is judged there,
+    not at the ECU's 1340 rpm, which is within the cross-check's band (mutant: the
+    clutch ignored, the higher of the ECU's speed and the set-point taken)."""
+    dis = 4000 - AUX_W
+    assert fw_elec_w(100, 1250) <= dis + fw_tol_w(0, fw_elec_w(100, 1250))
+    assert fw_elec_w(100, 1340) > dis + fw_tol_w(0, fw_elec_w(100, 1340))
+    s = released_layer(tm_spd_rpm=1250, eng_spd_rpm=1340)
+    s.rx(tm_spd_rpm=1250, eng_spd_rpm=1340, p_dis_max_hW=40)
+    o = s.tx(isg_trq_dNm=100, eng_on=1, clutch_closed=1, eng_spd_req_rpm=1250)
+    assert (o.isg_trq_dNm, o.clutch_closed) == (100, 1)
+
+
+def test_an_isg_at_one_dnm_motoring_is_judged_at_its_higher_speed():
+    """The smallest motoring torque is motoring: with the clutch open it is judged at the
+    higher of the ECU's speed (1000 rpm) and the set-point (2000 rpm), 22 W, not 11 W;
+    the drive motor on the limit then gives way (mutant: motoring from 2 dNm on)."""
+    dis, hi, lo = 4000 - AUX_W, fw_elec_w(1, 2000), fw_elec_w(1, 1000)
+    tm = first_torque(lambda p: p + hi > dis + fw_tol_w(p, hi) and p + lo <= dis + fw_tol_w(p, lo),
+                      RPM, range(100, 1500))
+    s = released_layer(tm_spd_rpm=RPM, eng_spd_rpm=1000)
+    s.rx(tm_spd_rpm=RPM, eng_spd_rpm=1000, p_dis_max_hW=40)
+    o = s.tx(tm_trq_dNm=tm, isg_trq_dNm=1, eng_on=1, eng_spd_req_rpm=2000)
+    assert o.isg_trq_dNm == 1 and o.tm_trq_dNm < tm
