@@ -873,3 +873,58 @@ def test_an_isg_at_one_dnm_motoring_is_judged_at_its_higher_speed():
     s.rx(tm_spd_rpm=RPM, eng_spd_rpm=1000, p_dis_max_hW=40)
     o = s.tx(tm_trq_dNm=tm, isg_trq_dNm=1, eng_on=1, eng_spd_req_rpm=2000)
     assert o.isg_trq_dNm == 1 and o.tm_trq_dNm < tm
+
+
+def test_a_drive_motor_at_standstill_draws_nothing_and_keeps_its_launch_torque():
+    """At 0 rpm the drive motor moves no power, so R7 does not take its torque when the
+    ISG is what passes a limit: the ISG gives way (mutants: the motor's trim entered at
+    0 W, on both sides). At 1 W the motor is trimmed first."""
+    s = released_layer(tm_spd_rpm=0, eng_spd_rpm=1500)
+    s.rx(tm_spd_rpm=0, eng_spd_rpm=1500, p_dis_max_hW=40)
+    o = s.tx(tm_trq_dNm=1000, isg_trq_dNm=600, eng_spd_req_rpm=1500, eng_on=1)
+    assert (o.tm_trq_dNm, o.isg_trq_dNm) == (1000, 0), "discharge: the cranking ISG is cut"
+    s = released_layer(tm_spd_rpm=0, eng_spd_rpm=1500)
+    s.rx(tm_spd_rpm=0, eng_spd_rpm=1500, p_chg_max_hW=40)
+    o = s.tx(tm_trq_dNm=1000, isg_trq_dNm=-3000, eng_trq_dNm=3000, eng_spd_req_rpm=1500, eng_on=1)
+    assert o.tm_trq_dNm == 1000 and o.isg_trq_dNm > -3000, "charge: the APU gives way"
+    assert fw_elec_w(1, 100) == 1
+    s = released_layer(tm_spd_rpm=100, eng_spd_rpm=1500)
+    s.rx(tm_spd_rpm=100, eng_spd_rpm=1500, p_dis_max_hW=40)
+    o = s.tx(tm_trq_dNm=1, isg_trq_dNm=600, eng_spd_req_rpm=1500, eng_on=1)
+    assert (o.tm_trq_dNm, o.isg_trq_dNm) == (0, 0), "1 W: the motor first, then the ISG"
+
+
+def test_the_apu_over_the_charge_limit_keeps_exactly_the_generation_allowed():
+    """The ISG's generating torque after the cut is the one whose electric power (mech x
+    eta) fills the charge limit: torque = (P / eta) / w, truncated; the engine gives way
+    by the same amount, down to exactly 0 (mutants: the ISG's torque computed as if
+    motoring; the engine's floor made 1 dNm)."""
+    chg, n = 4000 + AUX_W, 1500
+    allowed = _tdiv(_tdiv(chg * 100, CAL.eta_elec_pct) * 95493, n * 1000)
+    assert fw_elec_w(-allowed, n) >= -chg > fw_elec_w(-allowed - 2, n)
+    s = released_layer(tm_spd_rpm=0, eng_spd_rpm=n)  # the APU on its own
+    s.rx(tm_spd_rpm=0, eng_spd_rpm=n, p_chg_max_hW=40)
+    o = s.tx(isg_trq_dNm=-3000, eng_trq_dNm=3000, eng_spd_req_rpm=n, eng_on=1)
+    assert (o.isg_trq_dNm, o.eng_trq_dNm) == (-allowed, allowed)
+    # Spinning up (ECU 1500 rpm, set-point 1600 rpm): judged at the higher speed, where
+    # the same torque charges more (mutant: the lower speed taken).
+    s = released_layer(tm_spd_rpm=0, eng_spd_rpm=n)
+    s.rx(tm_spd_rpm=0, eng_spd_rpm=n, p_chg_max_hW=40)
+    o = s.tx(isg_trq_dNm=-3000, eng_trq_dNm=3000, eng_spd_req_rpm=1600, eng_on=1)
+    assert o.isg_trq_dNm == -_tdiv(_tdiv(chg * 100, CAL.eta_elec_pct) * 95493, 1600 * 1000)
+    s = released_layer(tm_spd_rpm=n, eng_spd_rpm=n)  # clutched: the engine gives 30 Nm only
+    s.rx(tm_spd_rpm=n, eng_spd_rpm=n, p_chg_max_hW=40)
+    o = s.tx(isg_trq_dNm=-3000, eng_trq_dNm=300, eng_on=1, clutch_closed=1)
+    assert (o.isg_trq_dNm, o.eng_trq_dNm, o.clutch_closed) == (-allowed, 0, 1)
+
+
+def test_the_apu_within_the_charge_margin_is_left_alone():
+    """Charging 200 W over the limit is inside the margin (500 W + 3 %): nothing is cut
+    (mutants: the ISG's cut entered without the over-charge test)."""
+    chg, n = 4000 + AUX_W, 1500
+    isg = first_torque(lambda p: p <= -(chg + 200), n, range(-1, -8000, -1))
+    assert fw_elec_w(isg, n) >= -(chg + fw_tol_w(fw_elec_w(isg, n)))
+    s = released_layer(tm_spd_rpm=0, eng_spd_rpm=n)
+    s.rx(tm_spd_rpm=0, eng_spd_rpm=n, p_chg_max_hW=40)
+    o = s.tx(isg_trq_dNm=isg, eng_trq_dNm=-isg, eng_spd_req_rpm=n, eng_on=1)
+    assert (o.isg_trq_dNm, o.eng_trq_dNm) == (isg, -isg)
