@@ -144,7 +144,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
     def done(r: dict) -> None:
         j = r["job"]
         what = "error: " + r["error"] if "error" in r else f"ran in {r['wall_s']:.1f} s"
-        log.info("  %s [%s]: %s", j.out_dir.relative_to(out), j.bus, what)
+        log.info("  %s [%s]: %s", j.out_dir.relative_to(reg.out), j.bus, what)
 
     results = reg.run(done)
     paths = reg.write(results)
@@ -154,8 +154,13 @@ def cmd_regress(args: argparse.Namespace) -> int:
               + (f" (error: {r.error})" if r.error else ""))
         for v in r.failures:
             print(f"    {v.name}: {v.detail}")
+    for p in reg.orphans():
+        log.warning("baseline without a scenario in this suite (renamed or removed? delete it): %s", p)
     good = sum(r.ok for r in results)
     print(f"{good}/{len(reg.scenarios)} scenarios pass; {paths['junit']}, {paths['markdown']}, {paths['html']}")
+    if reg.interrupted:
+        log.warning("interrupted: the scenarios not run are errors in the reports")
+        return 130
     return 0 if good == len(reg.scenarios) else 1
 
 

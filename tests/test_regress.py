@@ -56,7 +56,14 @@ def junit_cases(path: Path) -> dict[tuple[str, str], str]:
     ({"v_err_max_kmh_max": True}, "must be a number"),
     ({"bit_exact_with": "can"}, "one of ideal, sim"),
     ({"tolerance": {"v_kmh": -1}}, "a tolerance is >= 0"),
-    ({"tolerance": {"speed": 1}}, "unknown signal or figure 'speed'"),
+    ({"tolerance": {"speed": 1}}, "field 'expect.tolerance.speed': unknown signal or figure"),
+    ({"tolerance": {"time_s": 1e9}}, "at most 5 s"),
+    ({"switches": []}, "non-empty list"),
+    ({"energy_modes": ["CD", "CD"]}, "cannot follow itself"),
+    ({"soc_min_pct": 310}, "0 to 100"),
+    ({"soc_min_pct": 60, "soc_max_pct": 40}, "above expect.soc_max_pct"),
+    ({"soc_final_pct": [-5, 40]}, "SoC band"),
+    ({"v_err_max_kmh_max": -1}, ">= 0"),
     ({"fuel": [0, 1]}, "unknown field 'expect.fuel'"),
 ])
 def test_a_bad_expect_table_is_refused_with_the_field_named(table, message):
@@ -81,8 +88,8 @@ def summary(**kw) -> dict:
     return s
 
 
-def statuses(e: Expect, s: dict, on_bus: bool = True) -> dict[str, str]:
-    return {v.name: v.status for v in judge(e, s, "EV", on_bus)}
+def statuses(e: Expect, s: dict, on_bus: bool = True, on_can: bool = True) -> dict[str, str]:
+    return {v.name: v.status for v in judge(e, s, "EV", on_bus, on_can)}
 
 
 def test_each_criterion_passes_inside_and_fails_outside_its_bound():
@@ -90,15 +97,18 @@ def test_each_criterion_passes_inside_and_fails_outside_its_bound():
                            "soc_max_pct": 66.0, "soc_final_pct": [39, 41], "fuel_L_per_100km": [4, 6],
                            "energy_modes": ["EV", "CD", "CS"], "switches": ["EV->CD", "CD->CS"],
                            "bus_load_peak_pct_max": 20.0}, ("ideal", "sim"))
-    good = statuses(e, summary())
-    assert set(good.values()) == {"pass"}, good  # every bound is met exactly at its edge
+    for edges in ({}, {"soc_final_pct": 39.0, "fuel_L_per_100km": 4.0}, {"soc_final_pct": 41.0, "fuel_L_per_100km": 6.0}):
+        good = statuses(e, summary(v_err_rms_kmh=0.5, **edges))
+        assert set(good.values()) == {"pass"}, good  # every bound is met exactly at its edge
     for field, value in [("v_err_rms_kmh", 0.51), ("v_err_max_kmh", 2.01), ("soc_min_pct", 29.99),
-                         ("soc_max_pct", 66.01), ("soc_final_pct", 41.01), ("fuel_L_per_100km", 3.9),
+                         ("soc_max_pct", 66.01), ("soc_final_pct", 41.01), ("soc_final_pct", 38.99),
+                         ("fuel_L_per_100km", 3.9), ("fuel_L_per_100km", 6.1),
                          ("bus_load_peak_pct", 20.1), ("safety_violations", 1), ("error_frames", 1)]:
         bad = statuses(e, summary(**{field: value}))
         failed = [k for k, v in bad.items() if v == "fail"]
         assert failed == [field], (field, failed)
     assert statuses(e, summary(complete=False))["complete"] == "fail"
+    assert statuses(e, summary(error_frames=5), on_can=False)["error_frames"] == "skip", "sim: no error model"
 
 
 def test_mode_criteria_need_the_order_and_the_required_switches():
@@ -164,7 +174,10 @@ def test_figures_and_switch_times_are_compared_with_their_tolerances():
     assert {v.name: v.status for v in baseline.compare(base, fuel, tr, Expect())[0]}["baseline.fuel_L_per_100km"] == "fail"
     short = {k: v[:100] for k, v in tr.items()}
     res = {v.name: v.detail for v in baseline.compare(base, s, short, Expect())[0] if v.status == "fail"}
-    assert "baseline.v_kmh" in res and "shorter" in res["baseline.v_kmh"]
+    assert "ends at 9.9 s, the baseline at 29.9 s" in res["baseline.duration"]
+    longer = {k: np.concatenate([v, v[-1] + 0.1 + v - v[0]]) if k == "t_s" else np.tile(v, 2) for k, v in tr.items()}
+    res = {v.name: v.detail for v in baseline.compare(base, s, longer, Expect())[0] if v.status == "fail"}
+    assert "the baseline at 29.9 s" in res["baseline.duration"], "a run longer than its baseline fails too"
 
 
 def test_an_unreadable_baseline_is_a_user_error(tmp_path):
@@ -291,3 +304,185 @@ def test_an_edge_moved_by_a_step_is_no_change_but_one_moved_by_a_second_is():
 
     assert moved(0.01) == "pass" and moved(-0.01) == "pass" and moved(0.15) == "pass"
     assert moved(1.0) == "fail"
+
+
+# What the outside review of the regression found (each failed before its fix).
+
+
+def flat(seconds: float = 60.0) -> dict[str, np.ndarray]:
+    t = np.arange(0, seconds, 0.1)
+    return {"t_s": t, **{k: np.zeros_like(t) for k in SIGNAL_TOL}}
+
+
+def baseline_status(base: dict, now: dict[str, np.ndarray], key: str) -> str:
+    return {v.name: v.status for v in baseline.compare(base, summary(), now, Expect())[0]}[f"baseline.{key}"]
+
+
+def test_a_burst_between_two_baseline_points_is_a_change():
+    """1.5 s of +500 Nm in a run whose baseline is flat: the envelope per interval keeps
+    no sample-and-hope gap (it passed with one sample per 2.2 s)."""
+    tr = flat(1320.0)
+    base = baseline.make(summary(), tr, "sim")
+    t = tr["t_s"]
+    burst = dict(tr, tm_trq_Nm=np.where((t > 100.3) & (t < 101.8), 500.0, 0.0))
+    assert baseline_status(base, burst, "tm_trq_Nm") == "fail"
+
+
+def test_a_feature_of_the_baseline_missing_from_the_run_is_a_change():
+    """Both ways: the baseline's 0.3 s engine speed peak must be there in the run."""
+    tr = flat()
+    t = tr["t_s"]
+    base = baseline.make(summary(), dict(tr, eng_spd_rpm=np.where((t > 20) & (t < 20.3), 1500.0, 0.0)), "sim")
+    assert baseline_status(base, tr, "eng_spd_rpm") == "fail"
+    moved = dict(tr, eng_spd_rpm=np.where((t > 20.1) & (t < 20.4), 1500.0, 0.0))
+    assert baseline_status(base, moved, "eng_spd_rpm") == "pass", "0.1 s later is within the time tube"
+
+
+@pytest.mark.parametrize("damage", ["no-signal", "short", "no-figures", "bad-switch"])
+def test_a_damaged_baseline_is_a_user_error_naming_the_fix(tmp_path, damage):
+    base = baseline.make(summary(), traces(), "sim")
+    if damage == "no-signal":
+        del base["trace"]["batt_power_kW"]
+    elif damage == "short":
+        base["trace"]["v_kmh"]["max"] = base["trace"]["v_kmh"]["max"][:-3]
+    elif damage == "no-figures":
+        del base["figures"]
+    else:
+        base["mode_switches"] = [[1.0, "EV"]]
+    p = tmp_path / "x.sim.json"
+    baseline.write(p, base)
+    with pytest.raises(ScenarioError, match=r"x\.sim\.json: .*rewrite it with --update-baseline"):
+        baseline.read(p)
+
+
+def test_a_missing_or_foreign_baseline_fails_and_a_failing_run_records_none(suite, tmp_path):
+    (suite / "a.toml").write_text(scenario("a"))
+    out = tmp_path / "out"
+    assert run(suite, out, "--update-baseline") == 0
+    (suite / "b.toml").write_text(scenario("b", payload=0))  # a new scenario without its baseline
+    assert run(suite, out) == 1
+    assert junit_cases(out / "junit.xml")[("b", "baseline")] == "failure"
+    (suite / "baselines" / "b.ideal.json").write_text((suite / "baselines" / "a.ideal.json").read_text())
+    assert run(suite, out) == 1, "a's baseline copied for b"
+    assert junit_cases(out / "junit.xml")[("b", "baseline")] == "failure"
+    (suite / "c.toml").write_text(scenario("c", "v_err_max_kmh_max = 0.0001"))
+    assert run(suite / "c.toml", tmp_path / "oc", "--update-baseline") == 1
+    assert not (suite / "baselines" / "c.ideal.json").exists(), "no baseline from a run failing its criteria"
+
+
+def test_a_renamed_scenario_leaves_an_orphan_that_is_reported(suite, tmp_path, caplog):
+    (suite / "a.toml").write_text(scenario("a"))
+    out = tmp_path / "out"
+    assert run(suite, out, "--update-baseline") == 0
+    (suite / "a.toml").write_text(scenario("a_renamed"))
+    with caplog.at_level("WARNING", logger="pyhil"):
+        assert run(suite, out) == 1, "a_renamed has no baseline"
+    assert any("a.ideal.json" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("name", ["../victim", "/", "..", "a b", ""])
+def test_a_scenario_name_cannot_leave_the_output_folder(suite, tmp_path, name):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "keep.txt").write_text("x")
+    (suite / "a.toml").write_text(scenario(name))
+    assert run(suite, tmp_path / "out") == 2
+    assert (victim / "keep.txt").is_file()
+
+
+def test_two_scenarios_of_one_name_are_refused(suite, tmp_path, capsys):
+    (suite / "a.toml").write_text(scenario("same"))
+    (suite / "b.toml").write_text(scenario("same"))
+    assert run(suite, tmp_path / "out") == 2
+    assert "is also that of" in capsys.readouterr().err
+
+
+def test_a_fault_scenario_on_the_ideal_bus_is_refused_before_anything_runs(suite, tmp_path):
+    (suite / "a.toml").write_text(scenario("a"))
+    faults = Path(__file__).resolve().parent.parent / "scenarios" / "faults" / "crc.toml"
+    (suite / "z.toml").write_text(faults.read_text())
+    assert main(["regress", str(suite), "--out", str(tmp_path / "out"), "--bus", "ideal", "--workers", "1"]) == 2
+    assert not (tmp_path / "out" / "a").exists()
+
+
+def test_one_failing_scenario_is_its_error_the_others_are_judged_and_no_stale_report_stays(
+        suite, tmp_path, monkeypatch):
+    from pyhil.regress import suite as suite_mod
+
+    (suite / "a.toml").write_text(scenario("a"))
+    (suite / "b.toml").write_text(scenario("b"))
+    out = tmp_path / "out"
+    assert run(suite, out) == 0
+    real = suite_mod.run_job
+
+    def broken(job):
+        if job.out_dir.name == "b":
+            raise RuntimeError("a bug \x1b[31min\x1b[0m the rig")  # with colour codes, as a controller's stderr
+        return real(job)
+
+    monkeypatch.setattr(suite_mod, "run_job", broken)
+    assert run(suite, out) == 1
+    root = ET.parse(out / "junit.xml").getroot()  # parses: the control characters are escaped
+    assert int(root.get("errors")) == 1 and int(root.get("failures")) == 0
+    cases = junit_cases(out / "junit.xml")
+    assert cases[("b", "run")] == "error" and cases[("a", "complete")] == "pass"
+    ts = root.find("testsuite")
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d", ts.get("timestamp")) and ts.get("hostname")
+
+
+def test_ctrl_c_stops_the_suite_and_the_rest_are_errors(suite, tmp_path, monkeypatch, capsys):
+    from pyhil.regress import suite as suite_mod
+
+    for n in "abc":
+        (suite / f"{n}.toml").write_text(scenario(n))
+    real = suite_mod.run_job
+
+    def interrupted(job):
+        r = real(job)
+        if job.out_dir.name == "a":
+            r["summary"]["complete"] = False  # Loop.run's answer to Ctrl-C
+        return r
+
+    monkeypatch.setattr(suite_mod, "run_job", interrupted)
+    out = tmp_path / "out"
+    assert run(suite, out) == 130
+    cases = junit_cases(out / "junit.xml")
+    assert cases[("b", "run")] == "error" and cases[("c", "run")] == "error"
+    assert not (out / "b").exists(), "b never ran"
+
+
+def test_jobs_that_raise_or_kill_their_worker_are_their_own_errors():
+    """On a Dask LocalCluster: a job that raises, and one whose worker process dies (a
+    crash in the controller library), each give their error result once; the others
+    theirs (it used to end the batch with a traceback after 4 tries of the crash)."""
+    import os
+
+    from pyhil.parallel import run_jobs
+
+    got = run_jobs(int, ["1", "x", "3"], workers=2, on_error=lambda job, exc: ("error", job, type(exc).__name__))
+    assert sorted(map(str, got)) == sorted(["1", "3", "('error', 'x', 'ValueError')"])
+    got = run_jobs(os._exit, [7, 8], workers=2, on_error=lambda job, exc: ("crash", job, type(exc).__name__))
+    assert sorted(got) == [("crash", 7, "KilledWorker"), ("crash", 8, "KilledWorker")]
+
+
+def test_relative_paths_work_as_typed(suite, tmp_path, monkeypatch):
+    """The default --out is relative (results/regress/SUITE); the jobs carry absolute
+    paths (a worker elsewhere has another working directory)."""
+    from pyhil import resources
+
+    (suite / "a.toml").write_text(scenario("a"))
+    monkeypatch.setenv(resources.LIB_ENV, str(resources.library_path().resolve()))  # outside the checkout
+    monkeypatch.chdir(tmp_path)
+    assert main(["regress", "suite", "--out", "rel_out", "--workers", "1"]) == 0
+    assert (tmp_path / "rel_out" / "a" / "trace.csv").is_file() and (tmp_path / "rel_out" / "junit.xml").is_file()
+
+
+def test_every_shipped_scenario_has_its_own_baseline():
+    from pyhil.regress.suite import discover
+    from pyhil.rig.scenario import load_scenario
+
+    root = Path(__file__).resolve().parent.parent / "scenarios" / "regression"
+    for p in discover(root):
+        sc = load_scenario(p)
+        base = baseline.read(baseline.baseline_path(root, sc.name, sc.bus))
+        assert (base["scenario"], base["bus"]) == (sc.name, baseline.bus_class(sc.bus)), p

@@ -20,9 +20,9 @@ import numpy as np
 from pyhil.rig.expect import FIGURE_TOL, SIGNAL_TOL, Expect, Verdict
 from pyhil.rig.scenario import ScenarioError
 
-FORMAT = 1
-BASELINE_HZ = 1.0  # one point per second ...
-MAX_POINTS = 600  # ... and no more than this per signal (longer runs are decimated more)
+FORMAT = 2  # 2: a min/max envelope per interval (1: one sample per interval)
+BASELINE_HZ = 1.0  # one interval per second ...
+MAX_POINTS = 600  # ... and no more than this per signal (longer runs get longer intervals)
 
 
 def bus_class(bus: str) -> str:
@@ -33,15 +33,26 @@ def baseline_path(suite: Path, name: str, bus: str) -> Path:
     return suite / "baselines" / f"{name}.{bus_class(bus)}.json"
 
 
-def decimate(trace: Mapping[str, np.ndarray]) -> dict[str, list[float]]:
-    t = trace["t_s"]
+def intervals(t: np.ndarray) -> np.ndarray:
+    """The start times of the baseline's intervals over a trace's time axis."""
     span = float(t[-1] - t[0]) if t.size > 1 else 0.0
     step_s = max(1.0 / BASELINE_HZ, span / MAX_POINTS)
-    times = np.arange(float(t[0]), float(t[-1]) + 1e-9, step_s)
-    idx = np.minimum(np.searchsorted(t, times - 1e-6), t.size - 1)
-    out = {"t_s": [round(float(x), 2) for x in t[idx]]}
+    n = max(1, int(np.ceil(span / step_s - 1e-9)))
+    return float(t[0]) + step_s * np.arange(n)
+
+
+def envelope(trace: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Per interval [start_i, start_i+1) (the last one closed at the trace's end) the
+    minimum and maximum of every compared signal: a burst between two intervals' starts
+    is kept, unlike with one sample per interval."""
+    t = trace["t_s"]
+    starts = intervals(t)
+    first = np.searchsorted(t, starts - 1e-6)  # every interval holds at least one sample
+    out: dict[str, Any] = {"t_s": [round(float(x), 3) for x in starts], "t_end_s": round(float(t[-1]), 3)}
     for key in SIGNAL_TOL:
-        out[key] = [round(float(x), 4) for x in trace[key][idx]]
+        v = np.asarray(trace[key], dtype=float)
+        out[key] = {"min": [round(float(x), 4) for x in np.minimum.reduceat(v, first)],
+                    "max": [round(float(x), 4) for x in np.maximum.reduceat(v, first)]}
     return out
 
 
@@ -52,7 +63,7 @@ def make(summary: Mapping[str, Any], trace: Mapping[str, np.ndarray], bus: str) 
         "bus": bus_class(bus),
         "figures": {k: summary.get(k) for k in FIGURE_TOL},
         "mode_switches": [[s["t_s"], s["from"], s["to"]] for s in summary["mode_switches"]],
-        "trace": decimate(trace),
+        "trace": envelope(trace),
     }
 
 
@@ -61,20 +72,77 @@ def write(path: Path, base: Mapping[str, Any]) -> None:
     path.write_text(json.dumps(base, separators=(",", ":")) + "\n")
 
 
+def _valid(base: Any) -> str | None:
+    """What is wrong with a parsed baseline, or None."""
+    if not isinstance(base, dict) or base.get("format") != FORMAT:
+        return f"not a baseline of this version (format {FORMAT})"
+    for key, kind in (("scenario", str), ("bus", str), ("figures", dict), ("mode_switches", list),
+                      ("trace", dict)):
+        if not isinstance(base.get(key), kind):
+            return f"'{key}' missing or of the wrong type"
+    if any(not (isinstance(s, list) and len(s) == 3) for s in base["mode_switches"]):
+        return "'mode_switches' entries are not [t_s, from, to]"
+    tr = base["trace"]
+    if not isinstance(tr.get("t_s"), list) or not tr["t_s"] or not isinstance(tr.get("t_end_s"), (int, float)):
+        return "'trace.t_s' or 'trace.t_end_s' missing"
+    n = len(tr["t_s"])
+    for key in SIGNAL_TOL:
+        sig = tr.get(key)
+        if not (isinstance(sig, dict) and isinstance(sig.get("min"), list) and isinstance(sig.get("max"), list)
+                and len(sig["min"]) == len(sig["max"]) == n):
+            return f"'trace.{key}' missing or not {n} min/max pairs"
+    return None
+
+
 def read(path: Path) -> dict[str, Any]:
     try:
         base = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ScenarioError(f"{path}: unreadable baseline ({exc}); rewrite it with --update-baseline") from None
-    if not isinstance(base, dict) or base.get("format") != FORMAT or "trace" not in base:
-        raise ScenarioError(f"{path}: not a baseline of this version; rewrite it with --update-baseline")
+    why = _valid(base)
+    if why is not None:
+        raise ScenarioError(f"{path}: {why}; rewrite it with --update-baseline")
     return base
 
 
+Changed = dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+
+
+def _signal(starts: np.ndarray, t_end: float, lo: np.ndarray, hi: np.ndarray, t: np.ndarray, v: np.ndarray,
+            tol: float, tube_s: float) -> tuple[float, float, str]:
+    """The largest violation of the envelope, both ways: (amount, time, what). A run
+    sample may lie within its interval's [min, max] +- tol, near an interval's edge
+    (within tube_s) within the neighbour's too; and every interval's min and max must be
+    reached by the run within tube_s of the interval, +- tol."""
+    ends = np.append(starts[1:], t_end)
+    idx = np.clip(np.searchsorted(starts, t + 1e-6, side="right") - 1, 0, starts.size - 1)
+    lo_ok, hi_ok = lo[idx].copy(), hi[idx].copy()
+    for near, nb in ((t < starts[idx] + tube_s, idx - 1), (t > ends[idx] - tube_s, idx + 1)):
+        use = near & (nb >= 0) & (nb < starts.size)
+        lo_ok[use] = np.minimum(lo_ok[use], lo[nb[use]])
+        hi_ok[use] = np.maximum(hi_ok[use], hi[nb[use]])
+    over = np.maximum(v - (hi_ok + tol), (lo_ok - tol) - v)
+    worst = (0.0, 0.0, "")
+    if over.size and over.max() > 0:
+        j = int(np.argmax(over))
+        worst = (float(over[j]), float(t[j]), f"{v[j]:.4g} outside the baseline's [{lo_ok[j]:.4g}, {hi_ok[j]:.4g}]")
+    a = np.searchsorted(t, starts - tube_s - 1e-6)
+    b = np.searchsorted(t, ends + tube_s + 1e-6, side="right")
+    for i in range(starts.size):
+        seg = v[a[i]:b[i]]
+        if seg.size == 0:
+            continue
+        for miss, what in ((hi[i] - tol - seg.max(), f"max {seg.max():.4g}, the baseline's {hi[i]:.4g}"),
+                           (seg.min() - (lo[i] + tol), f"min {seg.min():.4g}, the baseline's {lo[i]:.4g}")):
+            if miss > worst[0]:
+                worst = (float(miss), float(starts[i]), f"{what} not reached")
+    return worst
+
+
 def compare(base: Mapping[str, Any], summary: Mapping[str, Any], trace: Mapping[str, np.ndarray],
-            e: Expect) -> tuple[list[Verdict], dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+            e: Expect) -> tuple[list[Verdict], Changed]:
     """Verdicts per figure, for the switches and per signal; and, for the signals that
-    changed beyond their tolerance, (t, baseline, now) for the plot."""
+    changed beyond their tolerance, (interval starts, min, max, t, run) for the plot."""
     out: list[Verdict] = []
     for key, tol in e.figure_tol.items():
         was, now = base["figures"].get(key), summary.get(key)
@@ -93,21 +161,23 @@ def compare(base: Mapping[str, Any], summary: Mapping[str, Any], trace: Mapping[
               f"{', '.join(f'{a}->{b}' for a, b in was_sw) or 'none'} at {[s[0] for s in base['mode_switches']]}")
     out.append(Verdict("baseline.mode_switches", "pass" if ok else "fail", detail))
     bt = np.asarray(base["trace"]["t_s"], dtype=float)
-    changed: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    t_now = trace["t_s"]
-    covered = bt <= t_now[-1] + 1e-6
-    shifts = (0.0, -e.time_tol_s, e.time_tol_s)
+    t_end = float(base["trace"]["t_end_s"])
+    t_now = np.asarray(trace["t_s"], dtype=float)
+    changed: Changed = {}
+    step_s = float(np.median(np.diff(t_now))) if t_now.size > 1 else 0.0
+    if t_now.size == 0 or abs(float(t_now[-1]) - t_end) > max(e.time_tol_s, step_s) + 1e-6:
+        end = f"{float(t_now[-1]):g} s" if t_now.size else "empty"
+        out.append(Verdict("baseline.duration", "fail", f"the run ends at {end}, the baseline at {t_end:g} s"))
+        return out, changed
     for key, tol in e.signal_tol.items():
-        b = np.asarray(base["trace"][key], dtype=float)
-        n = np.interp(bt, t_now, trace[key])
-        # A tube in time too: an edge (an engine start) moved by a step or so is no change.
-        diff = np.min([np.abs(np.interp(bt + d, t_now, trace[key]) - b) for d in shifts], axis=0)
-        diff[~covered] = np.inf  # the run stopped before the baseline did
-        worst = int(np.argmax(diff)) if diff.size else 0
-        ok = diff.size == 0 or bool(diff[worst] <= tol)
-        detail = ("run shorter than the baseline" if not covered.all() else
-                  f"largest change {diff[worst]:.4g} at t={bt[worst]:g} s (tolerance {tol:g})" if diff.size else "")
-        out.append(Verdict(f"baseline.{key}", "pass" if ok else "fail", detail))
+        lo = np.asarray(base["trace"][key]["min"], dtype=float)
+        hi = np.asarray(base["trace"][key]["max"], dtype=float)
+        v = np.asarray(trace[key], dtype=float)
+        amount, at, what = _signal(bt, t_end, lo, hi, t_now, v, tol, e.time_tol_s)
+        ok = amount <= 0
+        out.append(Verdict(f"baseline.{key}", "pass" if ok else "fail",
+                           f"within the baseline's envelope +- {tol:g} (time tube {e.time_tol_s:g} s)" if ok else
+                           f"{what} at t={at:g} s: {amount:.4g} beyond the tolerance {tol:g}"))
         if not ok:
-            changed[key] = (bt, b, n)
+            changed[key] = (bt, lo, hi, t_now, v)
     return out, changed

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import base64
 import html
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -14,25 +14,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .baseline import Changed
 from .results import ScenarioResult
 
 STATUS = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
 
 
-def plot_baseline_diff(path: Path, name: str,
-                       changed: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Path:
-    """Baseline and this run for each changed signal, with the difference below."""
+def plot_baseline_diff(path: Path, name: str, changed: Changed) -> Path:
+    """For each changed signal: the baseline's envelope (min to max per interval) and this
+    run, and below how far the run leaves the envelope."""
     n = len(changed)
     fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False)
-    for row, (key, (t, was, now)) in enumerate(changed.items()):
+    for row, (key, (starts, lo, hi, t, v)) in enumerate(changed.items()):
         a, d = axes[row]
-        a.plot(t, was, lw=0.9, label="baseline")
-        a.plot(t, now, lw=0.9, ls="--", label="this run")
+        a.fill_between(starts, lo, hi, step="post", alpha=0.35, lw=0, label="baseline (min-max)")
+        a.plot(t, v, lw=0.8, c="tab:orange", label="this run")
         a.set(ylabel=key, title=f"{name}: {key}")
         a.legend(fontsize=7)
-        d.plot(t, now - was, lw=0.9, c="tab:red")
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, starts.size - 1)
+        d.plot(t, np.maximum(v - hi[idx], 0) + np.minimum(v - lo[idx], 0), lw=0.9, c="tab:red")
         d.axhline(0, c="gray", lw=0.5)
-        d.set(ylabel=f"change in {key}", title="this run - baseline")
+        d.set(ylabel=f"outside, {key}", title="this run beyond the baseline's envelope")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.tight_layout()

@@ -34,27 +34,40 @@ from .results import ScenarioResult
 
 @dataclass(frozen=True)
 class Job:
-    path: Path
+    path: Path  # absolute: a worker of another cluster has another working directory
     bus: str
-    out_dir: Path
+    out_dir: Path  # absolute too
     report: bool = True
+    lib: str | None = None  # the controller library the client found (workers use the same)
+
+
+def _now() -> str:
+    """JUnit's timestamp: UTC without a zone suffix (the strict schema refuses one)."""
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")
 
 
 def run_job(job: Job) -> dict[str, Any]:
     """One scenario run (in a worker process): its summary, or the error that stopped it."""
-    from pyhil.can.transport import CanRigError
+    from pyhil.controller.binding import load_library
+    from pyhil.errors import UserError
     from pyhil.report.run import write_report
     from pyhil.rig.runner import Loop
 
     t0 = time.perf_counter()
-    started = datetime.now(UTC).isoformat(timespec="seconds")
+    started = _now()
     try:
-        result = Loop(load_scenario(job.path), job.bus).run(job.out_dir)
-    except CanRigError as exc:
+        result = Loop(load_scenario(job.path), job.bus, lib=load_library(job.lib)).run(job.out_dir)
+        if job.report:
+            write_report(job.out_dir)
+    except UserError as exc:  # a bus error, a dead controller, a bad file: this scenario's error
         return {"job": job, "started": started, "wall_s": time.perf_counter() - t0, "error": str(exc)}
-    if job.report:
-        write_report(job.out_dir)
     return {"job": job, "started": started, "wall_s": time.perf_counter() - t0, "summary": result.summary}
+
+
+def job_failed(job: Job, exc: BaseException) -> dict[str, Any]:
+    """The result of a job that raised (a bug) or whose worker died (a crash in the
+    controller library): an error of that scenario, the others go on."""
+    return {"job": job, "started": _now(), "wall_s": 0.0, "error": f"{type(exc).__name__}: {exc}"}
 
 
 def discover(suite: Path) -> list[Path]:
@@ -68,10 +81,10 @@ def discover(suite: Path) -> list[Path]:
     return paths
 
 
-def read_signals(trace_csv: Path) -> tuple[dict[str, np.ndarray], str]:
-    """The numeric signals the baseline keeps, and the energy mode of the first row."""
+def read_signals(trace_csv: Path) -> dict[str, np.ndarray]:
+    """The numeric signals the baseline keeps."""
     tr = read_trace(trace_csv)
-    return {k: tr[k] for k in ("t_s", *SIGNAL_TOL)}, str(tr["energy_mode"][0])
+    return {k: tr[k] for k in ("t_s", *SIGNAL_TOL)}
 
 
 def first_difference(a: Path, b: Path) -> str | None:
@@ -98,35 +111,62 @@ class Regression:
 
     def __init__(self, suite: Path, out: Path, bus: str | None = None, update_baseline: bool = False,
                  workers: int | None = None, scheduler: str | None = None) -> None:
-        self.suite, self.out, self.bus = suite, out, bus
+        self.suite, self.out, self.bus = suite.resolve(), out.resolve(), bus
         self.update = update_baseline
         self.workers = workers or os.cpu_count() or 1
         self.scheduler = scheduler
+        self.interrupted = False
+        from pyhil import resources
         from pyhil.controller.binding import load_library
 
         load_library()  # a missing controller library is a user error now, not in every worker
-        self.paths = discover(suite)
+        self.lib = str(resources.library_path().resolve())
+        self.paths = [p.resolve() for p in discover(suite)]
         self.scenarios = [load_scenario(p) for p in self.paths]  # every file checked before any run
         if bus is not None and bus not in BUS_MODES:
             from pyhil.can.transport import parse_bus
 
             parse_bus(bus)  # a malformed interface string is a user error now, not after the first run
-        self.baseline_dir = suite if suite.is_dir() else suite.parent
+        seen: dict[str, Path] = {}
+        for path, sc in zip(self.paths, self.scenarios, strict=True):
+            if sc.name in seen:  # one output folder and one baseline per name
+                raise ScenarioError(f"{path}: scenario name {sc.name!r} is also that of {seen[sc.name]}")
+            seen[sc.name] = path
+            if sc.faults and _bus_of(sc, bus) == "ideal":
+                raise ScenarioError(f"{path}: scenario {sc.name} injects faults into frames: it needs a bus "
+                                    "(its run.bus, or --bus sim)")
+        self.baseline_dir = self.suite if self.suite.is_dir() else self.suite.parent
 
     def jobs(self) -> list[Job]:
         jobs = []
         for path, sc in zip(self.paths, self.scenarios, strict=True):
             bus = _bus_of(sc, self.bus)
-            jobs.append(Job(path, bus, self.out / sc.name))
+            jobs.append(Job(path, bus, self.out / sc.name, lib=self.lib))
             other = (sc.expect or Expect()).bit_exact_with
             if other is not None and other != bus:
-                jobs.append(Job(path, other, self.out / sc.name / f"bit_exact_{other}", report=False))
+                jobs.append(Job(path, other, self.out / sc.name / f"bit_exact_{other}", report=False, lib=self.lib))
         return jobs
+
+    def orphans(self) -> list[Path]:
+        """Baselines of the suite that no scenario of this run has (a renamed scenario
+        leaves its old one behind)."""
+        d = self.baseline_dir / "baselines"
+        if not self.suite.is_dir() or not d.is_dir():
+            return []
+        names = {sc.name for sc in self.scenarios}
+        return sorted(p for p in d.glob("*.json") if p.name.rsplit(".", 2)[0] not in names)
+
+    def _clean(self) -> None:
+        """No file of an earlier run may be taken for this one's: not a scenario's files,
+        not the reports (a stale passing junit.xml would be published for a failed run).
+        Called once the workers are there (a scheduler that cannot be reached deletes nothing)."""
+        for name in ("junit.xml", "regress.md", "regress.html"):
+            (self.out / name).unlink(missing_ok=True)
+        for sc in self.scenarios:
+            shutil.rmtree(self.out / sc.name, ignore_errors=True)
 
     def run(self, on_done=None) -> list[ScenarioResult]:
         jobs = self.jobs()
-        for sc in self.scenarios:  # no file of an earlier run may be taken for this one's
-            shutil.rmtree(self.out / sc.name, ignore_errors=True)
         in_process = [j for j in jobs if j.bus in BUS_MODES]
         on_can = [j for j in jobs if j.bus not in BUS_MODES]
         done: dict[Path, dict[str, Any]] = {}
@@ -135,15 +175,25 @@ class Regression:
             done[r["job"].out_dir] = r
             if on_done is not None:
                 on_done(r)
+            if r.get("summary", {}).get("complete") is False:
+                raise KeyboardInterrupt  # Ctrl-C stopped this run: stop the suite too
 
-        run_jobs(run_job, in_process, self.workers, self.scheduler, keep, name="scenario")
-        for j in on_can:  # one controller program on the bus at a time
-            keep(run_job(j))
+        batch = run_jobs(run_job, in_process, self.workers, self.scheduler, keep, name="scenario",
+                         on_error=job_failed, on_start=self._clean)
+        self.interrupted = batch.interrupted
+        try:
+            for j in on_can if not self.interrupted else []:  # one controller program on the bus at a time
+                keep(run_job(j))
+        except KeyboardInterrupt:
+            self.interrupted = True
         results = []
         for path, sc in zip(self.paths, self.scenarios, strict=True):
             bus = _bus_of(sc, self.bus)
             out_dir = self.out / sc.name
-            if out_dir not in done:  # interrupted before this one ran
+            if out_dir not in done:  # the suite was stopped before this one ran
+                res = ScenarioResult(sc.name, path, bus, out_dir, _now())
+                res.error = "not run: the suite was interrupted"
+                results.append(res)
                 continue
             results.append(self._judge(path, sc, bus, out_dir, done))
         return results
@@ -157,28 +207,40 @@ class Regression:
             return res
         e = sc.expect or Expect()
         summary = r["summary"]
-        signals, trace_mode = read_signals(out_dir / "trace.csv")
-        first_mode = summary.get("energy_mode_first") or trace_mode  # the trace's first row: before any step
-        res.verdicts = judge(e, summary, first_mode, on_bus=bus != "ideal")
+        signals = read_signals(out_dir / "trace.csv")
+        res.verdicts = judge(e, summary, summary.get("energy_mode_first") or "none (no step ran)",
+                             on_bus=bus != "ideal",
+                             on_can=bus not in BUS_MODES)
         if e.bit_exact_with is not None:
             res.verdicts.append(self._bit_exact(e.bit_exact_with, bus, out_dir, done))
         bpath = baseline.baseline_path(self.baseline_dir, sc.name, bus)
         if self.update:
-            if summary.get("complete"):
+            if not summary.get("complete"):
+                res.verdicts.append(Verdict("baseline", "fail", "the run did not complete: no baseline written"))
+            elif not all(v.ok for v in res.verdicts):
+                res.verdicts.append(Verdict("baseline", "fail", "the run fails its own criteria: no baseline "
+                                            "written (fix the scenario or its [expect] first)"))
+            else:
                 baseline.write(bpath, baseline.make(summary, signals, bus))
                 res.baseline_written = bpath
                 res.verdicts.append(Verdict("baseline", "pass", f"written to {bpath}"))
-            else:
-                res.verdicts.append(Verdict("baseline", "fail", "the run did not complete: no baseline written"))
         elif bpath.is_file():
-            verdicts, changed = baseline.compare(baseline.read(bpath), summary, signals, e)
-            res.verdicts += verdicts
-            if changed:
-                png = plot_baseline_diff(out_dir / "baseline_diff.png", sc.name, changed)
-                res.plots.append(("Change against the baseline", png))
+            base = baseline.read(bpath)
+            if (base["scenario"], base["bus"]) != (sc.name, baseline.bus_class(bus)):
+                res.verdicts.append(Verdict("baseline", "fail", f"{bpath} records scenario {base['scenario']!r} "
+                                            f"on {base['bus']}, not {sc.name!r} on {baseline.bus_class(bus)}: "
+                                            "rewrite it with --update-baseline"))
+            else:
+                verdicts, changed = baseline.compare(base, summary, signals, e)
+                res.verdicts += verdicts
+                if changed:
+                    png = plot_baseline_diff(out_dir / "baseline_diff.png", sc.name, changed)
+                    res.plots.append(("Change against the baseline", png))
+        elif bpath.parent.is_dir():  # a suite with baselines: each scenario must have its own
+            res.verdicts.append(Verdict("baseline", "fail", f"no baseline {bpath}: record it with "
+                                        f"`pyhil regress {path} --update-baseline`"))
         else:
-            res.verdicts.append(Verdict("baseline", "skip",
-                                        f"no baseline {bpath} (record one with --update-baseline)"))
+            res.verdicts.append(Verdict("baseline", "skip", f"the suite keeps no baselines ({bpath.parent})"))
         res.plots += [(t, out_dir / f) for t, f in (("Velocity", "velocity.png"), ("SoC and energy mode",
                                                                                   "soc_mode.png"))
                       if (out_dir / f).is_file()]

@@ -18,7 +18,7 @@
     [expect.tolerance]               # baseline comparison: allowed change per signal or figure
     v_kmh = 0.5
     fuel_L_per_100km = 0.3
-    time_s = 0.2                     # a baseline point may match the run this much earlier or later
+    time_s = 0.2                     # an edge may move this much earlier or later (at most 5 s)
 
 Always checked, whatever the table says: the run completed, the safety monitor found
 nothing (unless `safety_violations_max` says otherwise), and every `[[fault]]` whose
@@ -27,6 +27,7 @@ nothing (unless `safety_violations_max` says otherwise), and every `[[fault]]` w
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -45,7 +46,8 @@ SIGNAL_TOL = {"v_kmh": 0.5, "soc_pct": 0.05, "tm_trq_Nm": 60.0, "isg_trq_Nm": 60
 FIGURE_TOL = {"fuel_L_per_100km": 0.2, "elec_kWh_per_100km": 0.5, "soc_final_pct": 0.1,
               "v_err_rms_kmh": 0.05, "distance_km": 0.01, "engine_on_s": 2.0}
 SWITCH_TIME_TOL_S = 1.0
-TIME_TOL_S = 0.2  # a baseline point matches the run anywhere within +- this (edges may move a step)
+TIME_TOL_S = 0.2  # the envelope holds within +- this of each interval (edges may move a step)
+TIME_TOL_MAX_S = 5.0  # more would turn the signal comparison off
 
 
 @dataclass(frozen=True)
@@ -96,13 +98,15 @@ def _band(where: str, v: Any) -> tuple[float, float]:
 def _modes(where: str, v: Any) -> tuple[str, ...]:
     if not isinstance(v, list) or not v or any(m not in ENERGY_MODES for m in v):
         raise ScenarioError(f"{where} must be a list of energy modes from {', '.join(ENERGY_MODES)} (got {v!r})")
+    if any(a == b for a, b in itertools.pairwise(v)):  # a visit follows a switch: never twice in a row
+        raise ScenarioError(f"{where} = {v!r}: a mode cannot follow itself (each entry is a visit after a switch)")
     return tuple(v)
 
 
 def _switches(where: str, v: Any) -> tuple[tuple[str, str], ...]:
     out = []
-    if not isinstance(v, list):
-        raise ScenarioError(f"{where} must be a list such as [\"EV->CD\"] (got {v!r})")
+    if not isinstance(v, list) or not v:
+        raise ScenarioError(f"{where} must be a non-empty list such as [\"EV->CD\"] (got {v!r})")
     for s in v:
         parts = s.split("->") if isinstance(s, str) else []
         if len(parts) != 2 or any(p.strip() not in ENERGY_MODES for p in parts) or parts[0].strip() == parts[1].strip():
@@ -116,9 +120,12 @@ def _tolerances(where: str, table: Any) -> tuple[dict[str, float], dict[str, flo
         raise ScenarioError(f"{where} must be a table of signal = tolerance")
     sig, fig, sw, tt = dict(SIGNAL_TOL), dict(FIGURE_TOL), SWITCH_TIME_TOL_S, TIME_TOL_S
     for key, v in table.items():
-        tol = _number(f"{where}.{key}", v)
+        at = f"{where[:-1]}.{key}'"  # field 'expect.tolerance.KEY'
+        tol = _number(at, v)
         if tol < 0:
-            raise ScenarioError(f"{where}.{key} = {tol:g}: a tolerance is >= 0")
+            raise ScenarioError(f"{at} = {tol:g}: a tolerance is >= 0")
+        if key in ("time_s", "switch_time_s") and tol > TIME_TOL_MAX_S:
+            raise ScenarioError(f"{at} = {tol:g}: at most {TIME_TOL_MAX_S:g} s (more turns the comparison off)")
         if key in SIGNAL_TOL:
             sig[key] = tol
         elif key in FIGURE_TOL:
@@ -129,7 +136,7 @@ def _tolerances(where: str, table: Any) -> tuple[dict[str, float], dict[str, flo
             tt = tol
         else:
             known = ", ".join([*SIGNAL_TOL, *FIGURE_TOL, "switch_time_s", "time_s"])
-            raise ScenarioError(f"{where}: unknown signal or figure '{key}' (known: {known})")
+            raise ScenarioError(f"{at}: unknown signal or figure (known: {known})")
     return sig, fig, sw, tt
 
 
@@ -147,10 +154,14 @@ def parse_expect(source: str, table: Mapping[str, Any] | None, buses: tuple[str,
         where = f"{source}: field 'expect.{key}'"
         if key in MAX_KEYS:
             maxima[key] = _number(where, v)
+            if maxima[key] < 0:
+                raise ScenarioError(f"{where} = {v!r}: a maximum of a count, error or load is >= 0")
         elif key in BAND_KEYS:
             bands[key] = _band(where, v)
         elif key in ("soc_min_pct", "soc_max_pct"):
             kw[key] = _number(where, v)
+            if not 0 <= kw[key] <= 100:
+                raise ScenarioError(f"{where} = {v!r}: a SoC in % (0 to 100)")
         elif key == "energy_modes":
             kw[key] = _modes(where, v)
         elif key == "switches":
@@ -165,6 +176,12 @@ def parse_expect(source: str, table: Mapping[str, Any] | None, buses: tuple[str,
             known = ", ".join([*MAX_KEYS, *BAND_KEYS, "soc_min_pct", "soc_max_pct", "energy_modes", "switches",
                                "bit_exact_with", "tolerance"])
             raise ScenarioError(f"{source}: unknown field 'expect.{key}' (known: {known})")
+    if kw.get("soc_min_pct", 0) > kw.get("soc_max_pct", 100):
+        raise ScenarioError(f"{source}: expect.soc_min_pct {kw['soc_min_pct']:g} is above expect.soc_max_pct "
+                            f"{kw['soc_max_pct']:g}")
+    if "soc_final_pct" in bands and not 0 <= bands["soc_final_pct"][0] <= bands["soc_final_pct"][1] <= 100:
+        raise ScenarioError(f"{source}: field 'expect.soc_final_pct' = {list(bands['soc_final_pct'])}: "
+                            "a SoC band in % (0 to 100)")
     return Expect(maxima=maxima, bands=bands, **kw)
 
 
@@ -177,16 +194,21 @@ def _fmt(x: float | None) -> str:
     return "n/a" if x is None else f"{x:g}"
 
 
-def judge(e: Expect, summary: Mapping[str, Any], first_mode: str, on_bus: bool) -> list[Verdict]:
+def judge(e: Expect, summary: Mapping[str, Any], first_mode: str, on_bus: bool,
+          on_can: bool = False) -> list[Verdict]:
     """The verdicts of every criterion on one run's summary (bit-exactness and the
-    baseline are judged by the suite, which has the other runs)."""
-    out = [Verdict("complete", "pass" if summary.get("complete") and "error" not in summary else "fail",
-                   summary.get("error", "the run completed" if summary.get("complete") else "the run stopped early"))]
+    baseline are judged by the suite, which has the other runs). `on_bus`: a frame-level
+    run (sim or CAN); `on_can`: on a CAN interface, where error frames can occur."""
+    out = [Verdict("complete", "pass" if summary.get("complete") else "fail",
+                   "the run completed" if summary.get("complete") else "the run stopped early")]
     maxima = {"safety_violations_max": 0.0, **({"error_frames_max": 0.0} if on_bus else {}), **e.maxima}
     for key, limit in maxima.items():
         fig = key.removesuffix("_max")
         if key in BUS_ONLY and not on_bus:
             out.append(Verdict(fig, "skip", "not a bus run (ideal)"))
+            continue
+        if key == "error_frames_max" and not on_can:
+            out.append(Verdict(fig, "skip", "the simulated bus has no error model"))
             continue
         v = summary.get(fig)
         ok = v is not None and v <= limit

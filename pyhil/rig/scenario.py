@@ -19,7 +19,7 @@
     [driver]
     release_at_s = [14.0]    # optional: the driver lifts off the accelerator at these times ...
     release_for_s = 0.5      # ... for this long (braking still allowed)
-    [[fault]]                # any number: faults the rig injects (pyhil/faultspec.py, docs/faults.md)
+    [[fault]]                # any number: faults the rig injects (pyhil/rig/faultspec.py, docs/faults.md)
     kind = "silence"
     target = "TMC"
     start_s = 20
@@ -29,6 +29,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,11 +87,18 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], bool]]] = {
 }
 
 
+NAME_RE = re.compile(r"[A-Za-z0-9_.-]{1,80}")
+
+
 def _check_fields(path: Path, doc: dict[str, Any]) -> None:
     for key, value in doc.items():
         if key in ("name", "description"):
             if not isinstance(value, str):
                 raise ScenarioError(f"{path}: field '{key}' must be a string")
+            # The name names output folders and baselines: no path separators, no '..'
+            if key == "name" and (not NAME_RE.fullmatch(value) or value in (".", "..")):
+                raise ScenarioError(f"{path}: field 'name' = {value!r}: letters, digits, '_', '-' and '.' "
+                                    "only (it names the output folder and the baseline)")
             continue
         if key in ("fault", "expect"):
             continue  # checked by pyhil.rig.faultspec once the cycle is known, and pyhil.rig.expect
