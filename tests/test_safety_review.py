@@ -210,3 +210,86 @@ def test_the_final_check_refuses_a_command_that_breaks_any_rule():
         s = released_layer()
         assert not holds(s, inp, cmd), name
         assert holds(s, inp, {}), f"{name}: the safe command always holds"
+
+
+# The final check at the exact edges (the survivors of mutation sweep 5 in the predicates):
+# one dNm beyond a rule must be refused, the command on the edge accepted.
+
+LOST = {name: SRC_ALL & ~src for name, src in (("tm_lim", Src.TM_LIM), ("isg_lim", Src.ISG_LIM),
+                                               ("bms_lim", Src.BMS_LIM))}
+EDGE_BREAKS = {
+    "R5 waiting, 1 dNm": ({"valid": SRC_ALL & ~Src.PEDAL}, {"tm_trq_dNm": 1}),
+    "R5 waiting, clutched ISG 1 dNm": ({"valid": SRC_ALL & ~Src.PEDAL, "tm_spd_rpm": 1500, "eng_spd_rpm": 1500},
+                                       {"clutch_closed": 1, "eng_on": 1, "isg_trq_dNm": 1}),
+    "R3 at the regen threshold": ({"tm_spd_rpm": CAL.regen_spd_min_rpm}, {"tm_trq_dNm": -100}),
+    "R4 APU 1 dNm unabsorbed": ({"eng_spd_rpm": 1500}, {"eng_on": 1, "eng_trq_dNm": 1}),
+    "R4 fuel off, 1 dNm": ({"eng_spd_rpm": 1500}, {"eng_on": 0, "eng_trq_dNm": 1, "isg_trq_dNm": -1}),
+    # A port may keep the last limits in its inputs and clear only the valid bit: 0 then.
+    "R6 motor limits lost, +1": ({"valid": LOST["tm_lim"]}, {"tm_trq_dNm": 1}),
+    "R6 motor limits lost, -1": ({"valid": LOST["tm_lim"]}, {"tm_trq_dNm": -1}),
+    "R6 ISG limits lost, +1": ({"valid": LOST["isg_lim"], "eng_spd_rpm": 1500}, {"eng_on": 1, "isg_trq_dNm": 1}),
+    "R6 ISG limits lost, -1": ({"valid": LOST["isg_lim"], "eng_spd_rpm": 1500},
+                               {"eng_on": 1, "eng_trq_dNm": 1, "isg_trq_dNm": -1}),
+    "R7 limits lost, discharge": ({"valid": LOST["bms_lim"], "eng_spd_rpm": 1500}, {"eng_on": 1, "isg_trq_dNm": 600}),
+    "R7 limits lost, charge": ({"valid": LOST["bms_lim"]}, {"tm_trq_dNm": -2000}),
+}
+
+
+def test_the_final_check_refuses_one_dnm_beyond_a_rule():
+    for name, (inp, cmd) in EDGE_BREAKS.items():
+        s = released_layer()
+        assert not holds(s, inp, cmd), name
+        assert holds(s, inp, {}), f"{name}: the safe command always holds"
+
+
+def test_the_final_check_judges_a_clutched_engine_at_the_shaft_speed():
+    """Clutch closed: the engine's full load is read at the shaft's speed, whatever the
+    ECU reports (within the cross-check's band): the largest torque accepted at 1300 rpm
+    with the ECU agreeing is the largest accepted with the ECU at 1420 rpm (mutants: the
+    ECU's speed taken, or the clutch ignored)."""
+    def largest(shaft: int, ecu: int) -> int:
+        """The largest engine torque accepted; the drive motor takes it back (R8) and the
+        battery limits are wide, so full load is what binds."""
+        inp = {"tm_spd_rpm": shaft, "eng_spd_rpm": ecu, "p_dis_max_hW": 60000, "p_chg_max_hW": 60000}
+        lo, hi = 0, 20000
+        while lo < hi:  # the predicate is monotonic in the engine torque
+            mid = (lo + hi + 1) // 2
+            ok = holds(released_layer(), inp, {"clutch_closed": 1, "eng_on": 1, "eng_trq_dNm": mid,
+                                               "tm_trq_dNm": 100 - mid})
+            lo, hi = (mid, hi) if ok else (lo, mid - 1)
+        return lo
+
+    at_shaft = largest(1300, 1300)
+    assert 0 < at_shaft < 20000
+    assert largest(1300, 1420) == at_shaft and largest(1300, 1200) == at_shaft
+    assert largest(1900, 1900) != at_shaft, "full load depends on the speed: the search finds it"
+
+
+def test_the_final_check_holds_the_battery_to_the_watt():
+    """At the discharge and charge limits exactly the command holds, one watt beyond
+    it does not; with the limits below the auxiliary load the machines get 0 W plus the
+    margin (the same integer arithmetic as tests/test_safety_kills.py)."""
+    from test_safety_kills import RPM, first_torque, fw_elec_w, fw_tol_w
+
+    dis, chg = 4000 - AUX_W, 4000 + AUX_W
+    at = first_torque(lambda p: p == dis + fw_tol_w(p), RPM, range(100, 1500))
+    over = first_torque(lambda p: p > dis + fw_tol_w(p), RPM, range(at + 1, 1500))
+    inp = {"tm_spd_rpm": RPM, "p_dis_max_hW": 40, "p_chg_max_hW": 40}
+    assert holds(released_layer(), inp, {"tm_trq_dNm": at}) and not holds(released_layer(), inp, {"tm_trq_dNm": over})
+    at = first_torque(lambda p: p == -(chg + fw_tol_w(p)), RPM, range(-100, -30000, -1))
+    over = first_torque(lambda p: p < -(chg + fw_tol_w(p)), RPM, range(at - 1, -30000, -1))
+    assert holds(released_layer(), inp, {"tm_trq_dNm": at}) and not holds(released_layer(), inp, {"tm_trq_dNm": over})
+    low = {"tm_spd_rpm": RPM, "p_dis_max_hW": 20}  # 2 kW < the 3 kW auxiliary load
+    at = first_torque(lambda p: p == fw_tol_w(p), RPM, range(10, 3000))
+    over = first_torque(lambda p: p == fw_tol_w(p) + 1, RPM, range(at, 3000))
+    assert holds(released_layer(), low, {"tm_trq_dNm": at}) and not holds(released_layer(), low, {"tm_trq_dNm": over})
+    n_eng, lost = 1010, {"eng_spd_rpm": 1010, "valid": LOST["bms_lim"]}
+    over = first_torque(lambda p: p == fw_tol_w(p) + 1, n_eng, range(1, 3000))
+    apu = {"eng_on": 1, "eng_spd_req_rpm": n_eng}
+    assert holds(released_layer(), lost, dict(apu, isg_trq_dNm=over - 1))
+    assert not holds(released_layer(), lost, dict(apu, isg_trq_dNm=over))
+    hi, lo = fw_elec_w(1, 2000), fw_elec_w(1, 1000)  # the ISG judged at its higher speed
+    tm = first_torque(lambda p: p + hi > dis + fw_tol_w(p, hi) and p + lo <= dis + fw_tol_w(p, lo), RPM,
+                      range(100, 1500))
+    spin = {"tm_spd_rpm": RPM, "eng_spd_rpm": 1000, "p_dis_max_hW": 40}
+    assert not holds(released_layer(), spin, {"tm_trq_dNm": tm, "isg_trq_dNm": 1, "eng_on": 1, "eng_spd_req_rpm": 2000})
