@@ -293,3 +293,32 @@ def test_the_final_check_holds_the_battery_to_the_watt():
                       range(100, 1500))
     spin = {"tm_spd_rpm": RPM, "eng_spd_rpm": 1000, "p_dis_max_hW": 40}
     assert not holds(released_layer(), spin, {"tm_trq_dNm": tm, "isg_trq_dNm": 1, "eng_on": 1, "eng_spd_req_rpm": 2000})
+
+
+def test_the_final_check_judges_the_apu_engine_at_its_own_speed_and_charge_at_the_worse_speed():
+    """Clutch open: the engine's full load is read at the ECU's speed, not the shaft's
+    (mutant: the shaft's speed always); and the charge side judges a generating ISG at
+    the higher of its measured speed and set-point (mutant: the lower)."""
+    from test_safety_kills import first_torque, fw_elec_w, fw_tol_w
+
+    wide = {"isg_trq_gen_max_dNm": 9000, "p_dis_max_hW": 60000, "p_chg_max_hW": 60000}
+    apu = {"eng_on": 1, "eng_trq_dNm": 7000, "isg_trq_dNm": -7000, "eng_spd_req_rpm": 1500}
+    # full load 823 Nm at 1500 rpm, 601 Nm at 2100 rpm (test_the_final_check_judges_a_clutched...)
+    assert holds(released_layer(), dict(wide, eng_spd_rpm=1500, tm_spd_rpm=2100), apu)
+    chg = 4000 + AUX_W
+    isg = first_torque(lambda p: p >= -(chg + fw_tol_w(p)), 1500, range(-2000, 0))  # the most at 1500 rpm
+    assert fw_elec_w(isg, 1600) < -(chg + fw_tol_w(fw_elec_w(isg, 1600))), "over the limit at 1600 rpm"
+    inp = {"eng_spd_rpm": 1500, "tm_spd_rpm": 0, "p_chg_max_hW": 40}
+    cmd = {"eng_on": 1, "eng_trq_dNm": -isg, "isg_trq_dNm": isg}
+    assert holds(released_layer(), inp, dict(cmd, eng_spd_req_rpm=1500))
+    assert not holds(released_layer(), inp, dict(cmd, eng_spd_req_rpm=1600)), "spinning up: judged at 1600 rpm"
+
+
+def test_the_final_check_with_lost_battery_limits_allows_the_margin_and_not_one_watt_more():
+    from test_safety_kills import RPM, first_torque, fw_tol_w
+
+    lost = {"tm_spd_rpm": RPM, "valid": LOST["bms_lim"]}
+    at = first_torque(lambda p: p == -fw_tol_w(p), RPM, range(-10, -3000, -1))
+    over = first_torque(lambda p: p == -fw_tol_w(p) - 1, RPM, range(at, -3000, -1))
+    assert holds(released_layer(), lost, {"tm_trq_dNm": at})
+    assert not holds(released_layer(), lost, {"tm_trq_dNm": over})
