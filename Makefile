@@ -110,8 +110,9 @@ fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M execution
 regress: build ## the in-process regression suite (scenarios/regression, sim bus, parallel): JUnit, Markdown, HTML in results/regress
 	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression
 
-regress-baseline: build ## record the baselines of scenarios/regression after an intended behaviour change (review the diff)
+regress-baseline: build ## record the baselines of scenarios/regression and of the vcan suite scenarios/hil (in sim) after an intended behaviour change (review the diff)
 	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression --update-baseline
+	$(PY) -m pyhil regress scenarios/hil --out results/regress/hil --update-baseline
 
 test: build cross mcu-test check-gen lint coverage sanitize regress ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), the in-process regression suite, short fuzz, HIL on vcan
 	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS= FUZZ_TARGETS="$(FUZZ_TARGETS_CI)"

@@ -27,15 +27,23 @@ def test_subpackages_import_only_lower_layers():
         own = rel.parts[0].removesuffix(".py")
         if own in ("__init__", "__main__"):
             continue
+        assert own in ORDER, f"{rel}: subpackage {own!r} has no place in ORDER (docs/architecture.md)"
+        here = ["pyhil", *rel.parts[:-1]]  # the importing module's package
         for node in ast.walk(ast.parse(path.read_text())):
-            names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else \
-                [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.level:  # from .x / from ..x: made absolute
+                base = here[:len(here) - node.level + 1]
+                names = [".".join([*base, *([node.module] if node.module else [])])]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            else:
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
             for name in names:
                 if not name.startswith("pyhil.") and name != "pyhil":
                     continue
                 other = layer(name)
                 if other in ("__init__", own):
                     continue
+                assert other in ORDER, f"{rel} imports {name}: {other!r} has no place in ORDER"
                 if ORDER.index(other) > ORDER.index(own):
                     bad.append(f"{rel} imports {name}")
     assert bad == []
@@ -53,3 +61,8 @@ def test_every_module_is_in_the_architecture_table():
         if f"`{rel.stem}`" not in rows.get(pkg, ""):
             missing.append(str(rel))
     assert missing == []
+    stale = [f"{pkg}.{m}" for pkg, cell in rows.items() for m in re.findall(r"`(\w+)`", cell.split("|")[0])
+             if not ((PKG / pkg.removeprefix("pyhil").lstrip(".") / f"{m}.py").is_file()
+                     or (PKG / pkg.removeprefix("pyhil").lstrip(".") / m).is_dir()
+                     or (PKG / pkg.removeprefix("pyhil").lstrip(".") / f"{m}.dbc").is_file())]
+    assert stale == [], "the table names modules that do not exist"

@@ -477,11 +477,12 @@ def test_relative_paths_work_as_typed(suite, tmp_path, monkeypatch):
     assert (tmp_path / "rel_out" / "a" / "trace.csv").is_file() and (tmp_path / "rel_out" / "junit.xml").is_file()
 
 
-def test_every_shipped_scenario_has_its_own_baseline():
+@pytest.mark.parametrize("suite_name", ["regression", "hil"])
+def test_every_shipped_scenario_has_its_own_baseline(suite_name):
     from pyhil.regress.suite import discover
     from pyhil.rig.scenario import load_scenario
 
-    root = Path(__file__).resolve().parent.parent / "scenarios" / "regression"
+    root = Path(__file__).resolve().parent.parent / "scenarios" / suite_name
     for p in discover(root):
         sc = load_scenario(p)
         base = baseline.read(baseline.baseline_path(root, sc.name, sc.bus))

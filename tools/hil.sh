@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# `make hil`: the HIL regression on a real SocketCAN vcan.
+# `make hil`: the HIL regression on a real SocketCAN vcan: the checks of `pyhil hil` and
+# the vcan suite scenarios/hil (pyhil regress, JUnit in results/hil/regress).
 #   1. vcan0 exists: run on it.
 #   2. else, as root with the vcan module: create vcan0 and run.
 #   3. else (a kernel without CAN, like our CI's): boot the Debian kernel under QEMU
@@ -19,8 +20,15 @@ PY=.venv/bin/python
 export MPLCONFIGDIR=${MPLCONFIGDIR:-/tmp/mpl-hil}
 mkdir -p "$OUT"
 
+# The checks of `pyhil hil` (lockstep against sim, controller death, its own clock, the
+# port under a flood), then the vcan suite scenarios/hil through `pyhil regress` on the
+# controller program (JUnit and HTML in $OUT/regress). Both run; the status is 0 only if
+# both pass.
 run_here() {
-  "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT"
+  local rc=0
+  "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT" || rc=$?
+  "$PY" -m pyhil regress scenarios/hil --bus "socketcan:$IFACE" --workers 1 --out "$OUT/regress" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
+  return "$rc"
 }
 
 if ip link show "$IFACE" >/dev/null 2>&1; then
@@ -49,7 +57,7 @@ GUEST
   chmod +x "$guest"
   log=$(mktemp /tmp/hil-vm.XXXXXX.log)
   # A stale report must not pass for this run's: the old one goes before the VM starts.
-  rm -f "$ROOT/$OUT/hil_report.md" "$ROOT/$OUT/hil_checks.json"
+  rm -rf "$ROOT/$OUT/hil_report.md" "$ROOT/$OUT/hil_checks.json" "$ROOT/$OUT/regress"
   set +e
   PATH="$ROOT/.venv/bin:$PATH" timeout "$HIL_VM_TIMEOUT" vng --disable-kvm --force-9p --memory 2G \
     --run "$kernel" --user root --rwdir "$ROOT/$OUT" --rwdir /tmp --exec "$guest" 2>&1 | tee "$log"

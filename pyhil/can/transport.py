@@ -11,9 +11,11 @@ which tests this whole path without any CAN hardware or kernel support.
 Lockstep: for each 10 ms step the rig sends its due frames, then RIG_Sync (with the
 step number); the controller runs its task and answers; the rig waits for the
 controller's VCU_AuxCmd before the plant moves on (VCU_Status, every tenth step, follows
-it and is read with the next step's replies). A second socket monitors the interface:
-every frame on it goes into the bus statistics and the logs (BLF and candump format),
-stamped with the simulated time of its step.
+it and is read with the next step's replies). Every frame the rig sends and every frame
+it receives (the controller's, any other node's, error frames) goes into the bus
+statistics and the logs (BLF and candump format), stamped with the simulated time of
+its step. SocketCAN is driven directly (pyhil.can.ports.RawSocketCan: one system call
+per batch of frames); every other interface through python-can.
 
 Nothing here depends on how fast the machine is: the rig waits for a reply as long as
 `reply_timeout_s` (10 s), in short receive slices, and between slices asks the
@@ -36,6 +38,7 @@ import can
 
 from pyhil.can.busstats import BusStats
 from pyhil.can.dbc import AUXCMD_ID, SYNC_ID, VCU_IDS, load_dbc
+from pyhil.can.ports import PythonCanPort, RawSocketCan
 from pyhil.controller import Vcu
 from pyhil.errors import UserError
 from pyhil.resources import program
@@ -155,8 +158,37 @@ class VirtualController(threading.Thread):
                 self.vcu.rx_frame(msg.arbitration_id, bytes(msg.data))
 
 
+class FrameLog:
+    """frames.blf (python-can's writer: CANoe reads it) and frames.log (candump -l
+    format, written here: one line per frame). Times: `t0` (the run's start on the wall
+    clock) plus the simulated time; direction as the rig sees it."""
+
+    def __init__(self, out_dir: Path, channel: str, t0: float) -> None:
+        self.paths = [out_dir / "frames.blf", out_dir / "frames.log"]
+        self.blf = can.BLFWriter(str(self.paths[0]))
+        self.text = self.paths[1].open("w", encoding="ascii")
+        self.channel, self.t0 = channel, t0
+
+    def add(self, t: float, fid: int, data: bytes, rx: bool, error: bool = False) -> None:
+        ts = self.t0 + t
+        ext = bool(fid & 0x80000000)
+        arb = fid & (0x1FFFFFFF if ext or error else 0x7FF)
+        # channel None: the BLF writer's own channel 1 (CAN1)
+        self.blf.on_message_received(can.Message(timestamp=ts, arbitration_id=arb, data=data, is_rx=rx,
+                                                 is_extended_id=ext, is_error_frame=error, check=False))
+        if error:
+            self.text.write(f"({ts:.6f}) {self.channel} {0x20000000 | arb:08X}#{data.hex().upper()}\n")
+        else:
+            ident = f"{arb:08X}" if ext else f"{arb:03X}"
+            self.text.write(f"({ts:.6f}) {self.channel} {ident}#{data.hex().upper()} {'R' if rx else 'T'}\n")
+
+    def close(self) -> None:
+        self.blf.stop()
+        self.text.close()
+
+
 class CanTransport:
-    """The rig's side of a python-can bus in lockstep with one controller.
+    """The rig's side of a CAN bus in lockstep with one controller.
 
     `reply_timeout_s`: how long to wait for a live controller's answer to one step;
     `inject(step)`: extra frames to send each step (fault tests)."""
@@ -173,17 +205,14 @@ class CanTransport:
         self.proc: subprocess.Popen | None = None
         self.node: VirtualController | None = None
         self.inject = inject  # optional callable(step) -> frames to add (fault tests)
-        self.bus = self.monitor = None
-        self.loggers: list = []
-        self._sync_step = -1
-        # Log times: the run's start on the wall clock (ms) plus simulated time, so a BLF
-        # header carries a real date and frame times stay those of the lockstep.
-        self.log_t0 = int(time.time() * 1000) / 1000
-        self._sent: dict[tuple[int, bytes], int] = {}  # the rig's frames not yet logged: Tx
+        self.port: RawSocketCan | PythonCanPort | None = None
+        self.log: FrameLog | None = None
+        self.log_paths: list[Path] = []
+        self._held: list = []  # frames that came after this step's VCU_AuxCmd: the next step's
+        self._step = 0
         self.replies_seen = 0
         try:
-            self.bus = open_bus(self.interface, self.channel, self.bitrate)
-            self.monitor = open_bus(self.interface, self.channel, self.bitrate)
+            self.port = self._open_port()
             if self.interface == "virtual":
                 self._start_node()
             elif self.interface == "socketcan" and not attach:
@@ -191,10 +220,22 @@ class CanTransport:
         except BaseException:
             self.close()  # what was opened or started, before the error goes on
             raise
-        # Connected: only now the frame logs (a failed open leaves no files).
+        # Connected: only now the frame logs (a failed open leaves no files). Log times:
+        # the run's start on the wall clock (ms) plus simulated time, so a BLF header
+        # carries a real date and frame times stay those of the lockstep.
         out_dir.mkdir(parents=True, exist_ok=True)
-        self.log_paths = [out_dir / "frames.blf", out_dir / "frames.log"]
-        self.loggers = [can.BLFWriter(str(self.log_paths[0])), can.CanutilsLogWriter(str(self.log_paths[1]), channel=self.channel)]
+        self.log = FrameLog(out_dir, self.channel, int(time.time() * 1000) / 1000)
+        self.log_paths = self.log.paths
+
+    def _open_port(self) -> RawSocketCan | PythonCanPort:
+        if self.interface == "socketcan":
+            try:
+                return RawSocketCan(self.channel)
+            except OSError as exc:
+                raise CanRigError(f"cannot open socketcan:{self.channel}: {exc} (does {self.channel} exist and "
+                                  f"is it up? `ip link add {self.channel} type vcan; ip link set up "
+                                  f"{self.channel}`, or run `make hil`, which makes one)") from None
+        return PythonCanPort(open_bus(self.interface, self.channel, self.bitrate))
 
     def _start_node(self) -> None:
         self.node = VirtualController(open_bus("virtual", self.channel, self.bitrate, receive_own_messages=False))
@@ -241,32 +282,44 @@ class CanTransport:
             self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
         self.down = False
 
+    def _note(self, step: int, order: int, fid: int, data: bytes, rx: bool, error: bool) -> None:
+        """Statistics and logs for one frame of `step` (order 0: the rig's frames up to
+        RIG_Sync; 1: what followed)."""
+        t = step * 0.01
+        if error:
+            self.stats.error_frames += 1
+        else:
+            self.stats.add(t, order, fid & 0x1FFFFFFF, data)
+        if self.log is not None:
+            self.log.add(t, fid, data, rx, error)
+
     def exchange(self, step: int, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
-        send = self.bus.send
+        self._step = step
         if self.inject is not None:
             frames = frames + list(self.inject(step))
+        out = [*frames, (SYNC_ID, (step & 0xFFFF).to_bytes(2, "little"))]
         try:
-            sent = self._sent
-            for fid, data in frames:
-                send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-                sent[fid, data] = sent.get((fid, data), 0) + 1
-            sync = (step & 0xFFFF).to_bytes(2, "little")
-            send(can.Message(arbitration_id=SYNC_ID, data=sync, is_extended_id=False))
-            sent[SYNC_ID, sync] = sent.get((SYNC_ID, sync), 0) + 1
-        except can.CanError as exc:
+            self.port.send_many(out)
+        except (can.CanError, OSError) as exc:
             raise CanRigError(f"send on {self.interface}:{self.channel} failed: {exc}") from None
+        for fid, data in out:
+            self._note(step, 0, fid, data, rx=False, error=False)
         replies: list[tuple[int, bytes]] = []
         if self.down:
-            self._drain_monitor()
+            self._take(step, self._receive(0.0), replies)
+            return []
+        held, self._held = self._held, []
+        if self._take(step, held, replies):
+            self.replies_seen += len(replies)
             return replies
         deadline = time.monotonic() + self.reply_timeout_s
         next_check = 0.0
         while True:
             # Short slices; between them the controller's process is asked whether it is
             # still there. Only a live controller silent for reply_timeout_s is an error.
-            msg = self.bus.recv(timeout=POLL_S)
+            got = self._receive(POLL_S)
             now = time.monotonic()
-            if msg is None or now >= next_check:
+            if not got or now >= next_check:
                 why = self._controller_dead()
                 if why is not None:
                     self.down = True
@@ -275,50 +328,29 @@ class CanTransport:
                     raise CanRigError(f"step {step}: no reply from the controller within {self.reply_timeout_s:g} s "
                                       f"although it runs (is it on {self.interface}:{self.channel}, in lockstep?)")
                 next_check = now + POLL_S
-            if msg is None:
-                continue
-            if msg.arbitration_id in VCU_IDS and not msg.is_extended_id:
-                replies.append((msg.arbitration_id, bytes(msg.data)))
-                if msg.arbitration_id == AUXCMD_ID:
-                    break
+            if self._take(step, got, replies):
+                break
         self.replies_seen += len(replies)
-        self._drain_monitor()
         return replies
 
-    def _drain_monitor(self) -> None:
-        """Every frame seen on the interface, filed under its step (RIG_Sync k closes
-        the rig's frames of step k; the controller's replies to it follow)."""
-        while True:
-            msg = self.monitor.recv(timeout=0.0)
-            if msg is None:
-                return
-            fid = msg.arbitration_id
-            if msg.is_error_frame:
-                self.stats.error_frames += 1
-                continue
-            data = bytes(msg.data)
-            if fid == SYNC_ID:
-                seq = int.from_bytes(data[:2], "little")  # 16 bits on the wire: unwrap
-                self._sync_step = seq if self._sync_step < 0 else self._sync_step + ((seq - self._sync_step) & 0xFFFF)
-                step, order = self._sync_step, 0
-            elif fid in VCU_IDS:
-                step, order = self._sync_step, 1
-            else:
-                step, order = self._sync_step + 1, 0
-            t = step * 0.01
-            self.stats.add(t, order, fid, data)
-            # Direction as the rig sees it: what it sent is Tx, everything else (the
-            # controller, any other node) Rx. The kernel flags every local frame alike.
-            n = self._sent.get((fid, data), 0)
-            if n:
-                if n == 1:
-                    del self._sent[fid, data]
-                else:
-                    self._sent[fid, data] = n - 1
-            msg.is_rx = n == 0
-            msg.timestamp, msg.channel = self.log_t0 + t, self.channel  # the lockstep's time
-            for log in self.loggers:
-                log.on_message_received(msg)
+    def _receive(self, timeout: float) -> list:
+        try:
+            return self.port.recv_all(timeout)
+        except (can.CanError, OSError) as exc:
+            raise CanRigError(f"receive on {self.interface}:{self.channel} failed: {exc}") from None
+
+    def _take(self, step: int, frames: list, replies: list[tuple[int, bytes]]) -> bool:
+        """File received frames under `step`, the controller's in `replies` up to its
+        VCU_AuxCmd; True once that came (what followed it is held for the next step, so
+        VCU_Status always reaches the nodes one step later, however the frames batch)."""
+        for i, (fid, data, error) in enumerate(frames):
+            self._note(step, 1, fid, data, rx=True, error=error)
+            if not error and fid in VCU_IDS:
+                replies.append((fid, data))
+                if fid == AUXCMD_ID and not self.down:
+                    self._held = list(frames[i + 1:])  # noted when taken, under that step
+                    return True
+        return False
 
     def statistics(self) -> dict:
         out = self.stats.result(self.names)
@@ -338,12 +370,10 @@ class CanTransport:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.communicate()
-        if self.monitor is not None:
-            with contextlib.suppress(can.CanError):
-                self._drain_monitor()
-        for log in self.loggers:
-            log.stop()
-        for b in (self.bus, self.monitor):
-            if b is not None:
-                b.shutdown()
+        if self.port is not None:
+            with contextlib.suppress(CanRigError):
+                self._take(self._step, [*self._held, *self._receive(0.0)], [])
+            self.port.shutdown()
+        if self.log is not None:
+            self.log.close()
         return (report or b"").decode(errors="replace").strip()
