@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import select
 import subprocess
 import threading
@@ -161,30 +162,49 @@ class VirtualController(threading.Thread):
 class FrameLog:
     """frames.blf (python-can's writer: CANoe reads it) and frames.log (candump -l
     format, written here: one line per frame). Times: `t0` (the run's start on the wall
-    clock) plus the simulated time; direction as the rig sees it."""
+    clock) plus the simulated time; direction as the rig sees it. The files are written
+    by a thread of their own: the rig hands it tuples and goes on, and the writing fills
+    the time the rig waits for the controller's replies."""
 
     def __init__(self, out_dir: Path, channel: str, t0: float) -> None:
         self.paths = [out_dir / "frames.blf", out_dir / "frames.log"]
         self.blf = can.BLFWriter(str(self.paths[0]))
         self.text = self.paths[1].open("w", encoding="ascii")
         self.channel, self.t0 = channel, t0
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._write, name="frame-log", daemon=True)
+        self._thread.start()
 
     def add(self, t: float, fid: int, data: bytes, rx: bool, error: bool = False) -> None:
-        ts = self.t0 + t
-        ext = bool(fid & 0x80000000)
-        arb = fid & (0x1FFFFFFF if ext or error else 0x7FF)
-        # channel None: the BLF writer's own channel 1 (CAN1)
-        self.blf.on_message_received(can.Message(timestamp=ts, arbitration_id=arb, data=data, is_rx=rx,
-                                                 is_extended_id=ext, is_error_frame=error, check=False))
-        if error:
-            self.text.write(f"({ts:.6f}) {self.channel} {0x20000000 | arb:08X}#{data.hex().upper()}\n")
-        else:
-            ident = f"{arb:08X}" if ext else f"{arb:03X}"
-            self.text.write(f"({ts:.6f}) {self.channel} {ident}#{data.hex().upper()} {'R' if rx else 'T'}\n")
+        self._queue.put((t, fid, data, rx, error))
+
+    def _write(self) -> None:
+        blf, text, channel, t0 = self.blf, self.text, self.channel, self.t0
+        try:
+            while (item := self._queue.get()) is not None:
+                t, fid, data, rx, error = item
+                ts = t0 + t
+                ext = bool(fid & 0x80000000)
+                arb = fid & (0x1FFFFFFF if ext or error else 0x7FF)
+                # channel None: the BLF writer's own channel 1 (CAN1)
+                blf.on_message_received(can.Message(timestamp=ts, arbitration_id=arb, data=data, is_rx=rx,
+                                                    is_extended_id=ext, is_error_frame=error, check=False))
+                if error:
+                    text.write(f"({ts:.6f}) {channel} {0x20000000 | arb:08X}#{data.hex().upper()}\n")
+                else:
+                    ident = f"{arb:08X}" if ext else f"{arb:03X}"
+                    text.write(f"({ts:.6f}) {channel} {ident}#{data.hex().upper()} {'R' if rx else 'T'}\n")
+        except BaseException as exc:  # a full disk: reported by close(), the run goes on
+            self._error = exc
 
     def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
         self.blf.stop()
         self.text.close()
+        if self._error is not None:
+            raise CanRigError(f"writing the frame logs {self.paths[0].parent} failed: {self._error}")
 
 
 class CanTransport:
