@@ -338,7 +338,8 @@ def test_a_feature_of_the_baseline_missing_from_the_run_is_a_change():
     assert baseline_status(base, moved, "eng_spd_rpm") == "pass", "0.1 s later is within the time tube"
 
 
-@pytest.mark.parametrize("damage", ["no-signal", "short", "no-figures", "bad-switch"])
+@pytest.mark.parametrize("damage", ["no-signal", "short", "no-figures", "bad-switch", "text-value", "figure-text",
+                                    "times-back"])
 def test_a_damaged_baseline_is_a_user_error_naming_the_fix(tmp_path, damage):
     base = baseline.make(summary(), traces(), "sim")
     if damage == "no-signal":
@@ -347,8 +348,14 @@ def test_a_damaged_baseline_is_a_user_error_naming_the_fix(tmp_path, damage):
         base["trace"]["v_kmh"]["max"] = base["trace"]["v_kmh"]["max"][:-3]
     elif damage == "no-figures":
         del base["figures"]
-    else:
+    elif damage == "bad-switch":
         base["mode_switches"] = [[1.0, "EV"]]
+    elif damage == "text-value":
+        base["trace"]["v_kmh"]["min"][3] = "12"
+    elif damage == "figure-text":
+        base["figures"]["fuel_L_per_100km"] = "5.0"
+    else:
+        base["trace"]["t_s"][4] = base["trace"]["t_s"][2]
     p = tmp_path / "x.sim.json"
     baseline.write(p, base)
     with pytest.raises(ScenarioError, match=r"x\.sim\.json: .*rewrite it with --update-baseline"):

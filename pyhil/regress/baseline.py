@@ -10,7 +10,9 @@ fails on a change larger than those, with a plot of the difference.
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -80,18 +82,29 @@ def _valid(base: Any) -> str | None:
                       ("trace", dict)):
         if not isinstance(base.get(key), kind):
             return f"'{key}' missing or of the wrong type"
-    if any(not (isinstance(s, list) and len(s) == 3) for s in base["mode_switches"]):
+    if any(not (isinstance(s, list) and len(s) == 3 and _num(s[0]) and isinstance(s[1], str)
+                and isinstance(s[2], str)) for s in base["mode_switches"]):
         return "'mode_switches' entries are not [t_s, from, to]"
+    bad = [k for k in FIGURE_TOL if k not in base["figures"]] + \
+        [k for k, v in base["figures"].items() if v is not None and not _num(v)]
+    if bad:
+        return f"'figures.{bad[0]}' missing or not a number"
     tr = base["trace"]
-    if not isinstance(tr.get("t_s"), list) or not tr["t_s"] or not isinstance(tr.get("t_end_s"), (int, float)):
-        return "'trace.t_s' or 'trace.t_end_s' missing"
+    if not (isinstance(tr.get("t_s"), list) and tr["t_s"] and all(map(_num, tr["t_s"])) and _num(tr.get("t_end_s"))):
+        return "'trace.t_s' or 'trace.t_end_s' missing or not numbers"
+    if any(b <= a for a, b in itertools.pairwise(tr["t_s"])) or tr["t_end_s"] < tr["t_s"][-1]:
+        return "'trace.t_s' does not increase"
     n = len(tr["t_s"])
     for key in SIGNAL_TOL:
         sig = tr.get(key)
         if not (isinstance(sig, dict) and isinstance(sig.get("min"), list) and isinstance(sig.get("max"), list)
-                and len(sig["min"]) == len(sig["max"]) == n):
-            return f"'trace.{key}' missing or not {n} min/max pairs"
+                and len(sig["min"]) == len(sig["max"]) == n and all(map(_num, sig["min"] + sig["max"]))):
+            return f"'trace.{key}' missing or not {n} min/max pairs of numbers"
     return None
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def read(path: Path) -> dict[str, Any]:
