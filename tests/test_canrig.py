@@ -89,7 +89,8 @@ def test_lockstep_runs_are_deterministic(tmp_path, lib):
 
 @pytest.mark.parametrize("spec, ok", [("socketcan:vcan0", ("socketcan", "vcan0", 500000)),
                                       ("slcan:/dev/ttyACM0@250000", ("slcan", "/dev/ttyACM0", 250000)),
-                                      ("vcan0", None), ("x:", None), ("pcan:PCAN_USBBUS1@fast", None)])
+                                      ("vcan0", None), ("x:", None), ("pcan:PCAN_USBBUS1@fast", None),
+                                      ("virtual:x@0", None), ("virtual:x@-5", None), ("virtual:x@5000000", None)])
 def test_parse_bus(spec, ok):
     if ok is None:
         with pytest.raises(CanRigError):

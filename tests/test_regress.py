@@ -377,14 +377,15 @@ def test_a_missing_or_foreign_baseline_fails_and_a_failing_run_records_none(suit
     assert not (suite / "baselines" / "c.ideal.json").exists(), "no baseline from a run failing its criteria"
 
 
-def test_a_renamed_scenario_leaves_an_orphan_that_is_reported(suite, tmp_path, caplog):
+def test_a_renamed_scenario_leaves_an_orphan_that_is_reported(suite, tmp_path, capsys):
     (suite / "a.toml").write_text(scenario("a"))
     out = tmp_path / "out"
     assert run(suite, out, "--update-baseline") == 0
     (suite / "a.toml").write_text(scenario("a_renamed"))
-    with caplog.at_level("WARNING", logger="pyhil"):
-        assert run(suite, out) == 1, "a_renamed has no baseline"
-    assert any("a.ideal.json" in r.getMessage() for r in caplog.records)
+    capsys.readouterr()
+    assert run(suite, out) == 1, "a_renamed has no baseline"
+    err = capsys.readouterr().err  # pyhil's diagnostics go to stderr, not to the root logger
+    assert "baseline without a scenario" in err and "a.ideal.json" in err
 
 
 @pytest.mark.parametrize("name", ["../victim", "/", "..", "a b", ""])
@@ -494,3 +495,32 @@ def test_every_shipped_scenario_has_its_own_baseline(suite_name):
         sc = load_scenario(p)
         base = baseline.read(baseline.baseline_path(root, sc.name, sc.bus))
         assert (base["scenario"], base["bus"]) == (sc.name, baseline.bus_class(sc.bus)), p
+
+
+def test_a_damaged_baseline_fails_its_scenario_and_the_reports_still_come(suite, tmp_path):
+    (suite / "a.toml").write_text(scenario("a"))
+    (suite / "b.toml").write_text(scenario("b", payload=0))
+    out = tmp_path / "out"
+    assert run(suite, out, "--update-baseline") == 0
+    path = suite / "baselines" / "a.ideal.json"
+    path.write_text(path.read_text()[:500])  # truncated
+    assert run(suite, out) == 1
+    cases = junit_cases(out / "junit.xml")
+    assert cases[("a", "baseline")] == "failure" and cases[("b", "baseline.v_kmh")] == "pass"
+    assert (out / "regress.html").is_file()
+
+
+def test_a_scenario_named_like_a_report_is_refused(suite, tmp_path, capsys):
+    (suite / "a.toml").write_text(scenario("junit.xml"))
+    assert run(suite, tmp_path / "out") == 2
+    assert "a report's file name" in capsys.readouterr().err
+
+
+def test_the_missing_baseline_hint_keeps_the_bus(suite, tmp_path):
+    (suite / "a.toml").write_text(scenario("a", bus="sim"))
+    (suite / "baselines").mkdir()
+    out = tmp_path / "out"
+    assert main(["regress", str(suite), "--out", str(out), "--workers", "1", "--bus", "ideal"]) == 1
+    root = ET.parse(out / "junit.xml").getroot()
+    msg = next(c.find("failure").get("message") for c in root.iter("testcase") if c.get("name") == "baseline")
+    assert "--bus ideal --update-baseline" in msg

@@ -35,6 +35,8 @@ command -v "$CC" >/dev/null || { echo "fuzz: $CC missing: apt-get install clang 
 # Users type these on the command line: say what is wrong before building anything.
 for v in FUZZ_SECONDS FUZZ_RUNS FUZZ_MAX_SECONDS; do
   case "${!v}" in '' | *[!0-9]*) [ -z "${!v}" ] || { echo "fuzz: $v=${!v}: a whole number is expected" >&2; exit 2; } ;; esac
+  # 0 would mean "no limit" to libFuzzer: a run that never ends
+  case "${!v}" in 0 | 0*) echo "fuzz: $v=${!v}: at least 1 (0 means no limit to libFuzzer)" >&2; exit 2 ;; esac
 done
 HARNESSES="frames calib safety"
 for t in $FUZZ_TARGETS; do

@@ -117,6 +117,8 @@ def parse_bus(spec: str) -> tuple[str, str, int]:
         bitrate = int(rate) if rate else 500_000
     except ValueError:
         raise CanRigError(f"bus {spec!r}: bitrate {rate!r} is not a number") from None
+    if not 10_000 <= bitrate <= 1_000_000:  # classic CAN; the bus load divides by it
+        raise CanRigError(f"bus {spec!r}: bitrate {bitrate} outside classic CAN's 10000 to 1000000 bit/s")
     return interface, channel, bitrate
 
 

@@ -31,6 +31,8 @@ from .junit import write_junit
 from .report import html_report, markdown, plot_baseline_diff
 from .results import ScenarioResult
 
+REPORT_NAMES = ("junit.xml", "regress.md", "regress.html")
+
 
 @dataclass(frozen=True)
 class Job:
@@ -129,6 +131,8 @@ class Regression:
             parse_bus(bus)  # a malformed interface string is a user error now, not after the first run
         seen: dict[str, Path] = {}
         for path, sc in zip(self.paths, self.scenarios, strict=True):
+            if sc.name in REPORT_NAMES:
+                raise ScenarioError(f"{path}: scenario name {sc.name!r} is a report's file name in the output folder")
             if sc.name in seen:  # one output folder and one baseline per name
                 raise ScenarioError(f"{path}: scenario name {sc.name!r} is also that of {seen[sc.name]}")
             seen[sc.name] = path
@@ -160,7 +164,7 @@ class Regression:
         """No file of an earlier run may be taken for this one's: not a scenario's files,
         not the reports (a stale passing junit.xml would be published for a failed run).
         Called once the workers are there (a scheduler that cannot be reached deletes nothing)."""
-        for name in ("junit.xml", "regress.md", "regress.html"):
+        for name in REPORT_NAMES:
             (self.out / name).unlink(missing_ok=True)
         for sc in self.scenarios:
             shutil.rmtree(self.out / sc.name, ignore_errors=True)
@@ -225,8 +229,13 @@ class Regression:
                 res.baseline_written = bpath
                 res.verdicts.append(Verdict("baseline", "pass", f"written to {bpath}"))
         elif bpath.is_file():
-            base = baseline.read(bpath)
-            if (base["scenario"], base["bus"]) != (sc.name, baseline.bus_class(bus)):
+            try:
+                base = baseline.read(bpath)
+            except ScenarioError as exc:  # this scenario's failure; the suite's reports still come
+                base = {"scenario": None, "bus": None, "damaged": str(exc)}
+            if "damaged" in base:
+                res.verdicts.append(Verdict("baseline", "fail", base["damaged"]))
+            elif (base["scenario"], base["bus"]) != (sc.name, baseline.bus_class(bus)):
                 res.verdicts.append(Verdict("baseline", "fail", f"{bpath} records scenario {base['scenario']!r} "
                                             f"on {base['bus']}, not {sc.name!r} on {baseline.bus_class(bus)}: "
                                             "rewrite it with --update-baseline"))
@@ -238,7 +247,8 @@ class Regression:
                     res.plots.append(("Change against the baseline", png))
         elif bpath.parent.is_dir():  # a suite with baselines: each scenario must have its own
             res.verdicts.append(Verdict("baseline", "fail", f"no baseline {bpath}: record it with "
-                                        f"`pyhil regress {path} --update-baseline`"))
+                                        f"`pyhil regress {path}{' --bus ' + self.bus if self.bus else ''} "
+                                        "--update-baseline`"))
         else:
             res.verdicts.append(Verdict("baseline", "skip", f"the suite keeps no baselines ({bpath.parent})"))
         res.plots += [(t, out_dir / f) for t, f in (("Velocity", "velocity.png"), ("SoC and energy mode",
