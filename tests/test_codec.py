@@ -83,3 +83,25 @@ def test_message_table_matches_dbc(lib):
         assert lib.phsb_msg_find(msg.frame_id) == k
     for unknown in (0x000, 0x051, 0x7FF, 0x12345):
         assert lib.phsb_msg_find(unknown) == -1
+
+
+@pytest.mark.parametrize("msg", DB.messages, ids=lambda m: m.name)
+@given(data=st.data())
+def test_fast_packer_encodes_as_cantools(msg, data):
+    """The rig's packer (pyhil.can.codec.IntelPacker) gives cantools' bytes for every
+    message, at random values, on the raw grid and half-way between (the rounding)."""
+    from pyhil.can.codec import IntelPacker, signal_range
+
+    names = [s.name for s in msg.signals]
+    packer = IntelPacker.for_message(msg, names)
+    assert packer is not None, "every message of the DBC is little-endian integers"
+    values = []
+    for s in msg.signals:
+        lo, hi = signal_range(s)
+        raw_lo, raw_hi = sorted(((lo - s.offset) / s.scale, (hi - s.offset) / s.scale))
+        raw = data.draw(st.integers(int(raw_lo), int(raw_hi)))
+        v = data.draw(st.sampled_from([raw * s.scale + s.offset, (raw + 0.5) * s.scale + s.offset,
+                                       data.draw(st.floats(lo, hi))]))
+        values.append(min(max(v, lo), hi))
+    want = msg.encode(dict(zip(names, values, strict=True)), strict=False, padding=False)
+    assert packer.pack(tuple(values)) == want

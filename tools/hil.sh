@@ -59,7 +59,10 @@ GUEST
   # A stale report must not pass for this run's: the old one goes before the VM starts.
   rm -rf "$ROOT/$OUT/hil_report.md" "$ROOT/$OUT/hil_checks.json" "$ROOT/$OUT/regress"
   set +e
-  PATH="$ROOT/.venv/bin:$PATH" timeout "$HIL_VM_TIMEOUT" vng --disable-kvm --force-9p --memory 2G \
+  # One vCPU: under TCG the rig and the controller wake each other every step, and
+  # a wake-up across emulated CPUs costs more than sharing one (0.93x against 0.76x
+  # real time, measured on the same loaded machine).
+  PATH="$ROOT/.venv/bin:$PATH" timeout "$HIL_VM_TIMEOUT" vng --disable-kvm --force-9p --memory 2G --cpus 1 \
     --run "$kernel" --user root --rwdir "$ROOT/$OUT" --rwdir /tmp --exec "$guest" 2>&1 | tee "$log"
   vm=${PIPESTATUS[0]}
   set -e

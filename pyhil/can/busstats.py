@@ -132,6 +132,13 @@ class BusStats:
         self.new_slot(slot_t)
         self.rows.append((slot_t, order, frame_id, data))
 
+    def add_many(self, slot_t: float, order: int, frames: list) -> None:
+        """Frames of one slot and order: (identifier, payload, ...) tuples; the
+        identifier's flag bits (SocketCAN's EFF/RTR) are dropped."""
+        if frames:
+            self.new_slot(slot_t)
+            self.rows.extend([(slot_t, order, f[0] & 0x1FFFFFFF, f[1]) for f in frames])
+
     def _flush(self) -> None:
         rows = self.rows
         n = len(rows)

@@ -54,6 +54,34 @@ def _describe(msg: Message, sig: Signal, value: float, lo: float, hi: float) -> 
     return f"{msg.name}.{sig.name} = {value:g}{unit} outside its range [{lo:g}, {hi:g}]{unit}"
 
 
+class IntelPacker:
+    """Packs physical values of some signals of one message (the others zero) as
+    cantools' `encode(strict=False, padding=False)` does, with integer arithmetic:
+    the rig encodes thousands of frames per simulated second, and cantools' general
+    path cost a tenth of the lockstep's time under emulation. Only for messages of
+    little-endian integer signals (`for_message` gives None otherwise); the values must
+    be in range (SignalRanges.check first)."""
+
+    def __init__(self, msg: Message, names: tuple[str, ...] | list[str]) -> None:
+        self.length = msg.length
+        self.fields = []
+        for n in names:
+            s = msg.get_signal_by_name(n)
+            self.fields.append((s.start, (1 << s.length) - 1, s.conversion.numeric_scaled_to_raw))
+
+    @staticmethod
+    def for_message(msg: Message, names: tuple[str, ...] | list[str]) -> IntelPacker | None:
+        if msg.is_multiplexed() or any(s.byte_order != "little_endian" or s.is_float for s in msg.signals):
+            return None
+        return IntelPacker(msg, names)
+
+    def pack(self, values: tuple) -> bytes:
+        word = 0
+        for v, (start, mask, to_raw) in zip(values, self.fields, strict=True):
+            word |= (to_raw(v) & mask) << start  # cantools' own scaling and rounding
+        return word.to_bytes(self.length, "little")
+
+
 class SignalRanges:
     """The ranges of some signals of one message, in a fixed order, to check value
     tuples quickly (the rig's nodes encode thousands of frames per simulated second)."""

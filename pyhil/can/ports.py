@@ -15,6 +15,7 @@ messages are all standard data frames, so they simply match nothing).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
@@ -79,19 +80,50 @@ class _Slots:
 
 class RawSocketCan:
     """A CAN_RAW socket on `channel` that also receives error frames; blocking sends,
-    receives that wait at most the given time. OSError if the interface is missing."""
+    receives that wait at most the given time. OSError if the interface is missing.
 
-    def __init__(self, channel: str) -> None:
+    `wake_ids`: a second socket that receives only these (standard) identifiers, for
+    `wait_wake`: the rig sleeps until the controller's last reply of a step instead of
+    waking at its first. Each wake-up costs two context switches, which under
+    emulation took a fifth of the lockstep's time when the rig woke frame by frame."""
+
+    def __init__(self, channel: str, wake_ids: Sequence[int] = ()) -> None:
         self.sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        self.wake: socket.socket | None = None
         try:
             self.sock.setsockopt(socket.SOL_CAN_RAW, _CAN_RAW_ERR_FILTER, struct.pack("=I", _ERR_MASK))
             self.sock.bind((channel,))
+            if wake_ids:
+                self.wake = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+                mask = 0x7FF | _EFF | _RTR
+                self.wake.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER,
+                                     b"".join(struct.pack("=II", i, mask) for i in wake_ids))
+                self.wake.bind((channel,))
+                self.wake.setblocking(False)
         except OSError:
-            self.sock.close()
+            self.shutdown()
             raise
         self.fd = self.sock.fileno()
         self._mmsg = _libc_mmsg()
         self._tx, self._rx = _Slots(), _Slots()
+
+    @property
+    def has_wake(self) -> bool:
+        return self.wake is not None
+
+    def wait_wake(self, timeout: float) -> bool:
+        """Wait at most `timeout` (s) for a frame of `wake_ids`; True if one came (it is
+        discarded: the frames themselves are read from the main socket)."""
+        if self.wake is None:
+            return True
+        ready, _, _ = select.select([self.wake], [], [], timeout)
+        if not ready:
+            return False
+        # One frame a step comes; one more (a restarted controller's) only wakes the next
+        # wait early, which then reads the frame socket as without a wake socket.
+        with contextlib.suppress(BlockingIOError):
+            self.wake.recv(_CAN_FRAME.size)
+        return True
 
     def send_many(self, frames: Sequence[tuple[int, bytes]]) -> None:
         if self._mmsg is None:
@@ -114,9 +146,10 @@ class RawSocketCan:
     def recv_all(self, timeout: float) -> list[Frame]:
         """The frames waiting now, or the first that comes within `timeout` (s) with
         whatever came with it; [] if none."""
-        ready, _, _ = select.select([self.fd], [], [], timeout)
-        if not ready:
-            return []
+        if timeout > 0.0:  # for none, the non-blocking reads below say so themselves
+            ready, _, _ = select.select([self.fd], [], [], timeout)
+            if not ready:
+                return []
         out: list[Frame] = []
         if self._mmsg is None:
             while True:
@@ -133,13 +166,15 @@ class RawSocketCan:
                 if err in (11, 4):  # EAGAIN: nothing more; EINTR: try with the next call
                     return out
                 raise OSError(err, f"recvmmsg: {os.strerror(err)}")
-            raw = self._rx.buf.raw
-            out.extend(_unpack(raw, i * _CAN_FRAME.size) for i in range(n))
+            out.extend([(fid, data[:dlc], bool(fid & _ERR))
+                        for fid, dlc, data in _CAN_FRAME.iter_unpack(self._rx.buf.raw[:n * _CAN_FRAME.size])])
             if n < _SLOTS:
                 return out
 
     def shutdown(self) -> None:
         self.sock.close()
+        if self.wake is not None:
+            self.wake.close()
 
 
 def _unpack(raw: bytes, offset: int) -> Frame:
@@ -150,8 +185,13 @@ def _unpack(raw: bytes, offset: int) -> Frame:
 class PythonCanPort:
     """Any python-can bus behind the batch calls (one frame per python-can call)."""
 
+    has_wake = False
+
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
+
+    def wait_wake(self, timeout: float) -> bool:
+        return True
 
     def send_many(self, frames: Iterable[tuple[int, bytes]]) -> None:
         send = self.bus.send

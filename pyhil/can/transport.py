@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import select
 import subprocess
 import threading
@@ -39,12 +38,14 @@ import can
 
 from pyhil.can.busstats import BusStats
 from pyhil.can.dbc import AUXCMD_ID, SYNC_ID, VCU_IDS, load_dbc
+from pyhil.can.framelog import FrameLog, FrameLogError
 from pyhil.can.ports import PythonCanPort, RawSocketCan
 from pyhil.controller import Vcu
 from pyhil.errors import UserError
 from pyhil.resources import program
 
 REPLY_TIMEOUT_S = 10.0  # how long a live controller may take to answer one step (or to start)
+STEP_NS = 10_000_000  # one lockstep step in the logs' nanoseconds
 POLL_S = 0.01  # receive slice; the controller's process is checked between slices
 
 
@@ -73,6 +74,8 @@ def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S)
     if not exe.is_file():
         raise CanRigError(f"{exe}: controller program not built; run `make build`")
     proc = subprocess.Popen([str(exe), "--iface", iface, "--clock", clock], stderr=subprocess.PIPE)
+    if clock == "lockstep":
+        _yield_to_rig(proc.pid)
     fd = proc.stderr.fileno()
     line = b""
     deadline = time.monotonic() + timeout_s
@@ -92,6 +95,15 @@ def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S)
                 time.sleep(POLL_S)  # stderr closed: its exit follows
             line += chunk
     return proc
+
+
+def _yield_to_rig(pid: int) -> None:
+    """In lockstep the controller runs only while the rig waits for it; at the lowest
+    priority it does not preempt the rig at each frame the rig sends (woken by the
+    first, it would read them one by one: under emulation that cost a quarter of the
+    lockstep's time). Results do not depend on it; a refusal changes only the speed."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, pid, 19)
 
 
 def interface_names() -> list[str]:
@@ -161,54 +173,6 @@ class VirtualController(threading.Thread):
                 self.vcu.rx_frame(msg.arbitration_id, bytes(msg.data))
 
 
-class FrameLog:
-    """frames.blf (python-can's writer: CANoe reads it) and frames.log (candump -l
-    format, written here: one line per frame). Times: `t0` (the run's start on the wall
-    clock) plus the simulated time; direction as the rig sees it. The files are written
-    by a thread of their own: the rig hands it tuples and goes on, and the writing fills
-    the time the rig waits for the controller's replies."""
-
-    def __init__(self, out_dir: Path, channel: str, t0: float) -> None:
-        self.paths = [out_dir / "frames.blf", out_dir / "frames.log"]
-        self.blf = can.BLFWriter(str(self.paths[0]))
-        self.text = self.paths[1].open("w", encoding="ascii")
-        self.channel, self.t0 = channel, t0
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._write, name="frame-log", daemon=True)
-        self._thread.start()
-
-    def add(self, t: float, fid: int, data: bytes, rx: bool, error: bool = False) -> None:
-        self._queue.put((t, fid, data, rx, error))
-
-    def _write(self) -> None:
-        blf, text, channel, t0 = self.blf, self.text, self.channel, self.t0
-        try:
-            while (item := self._queue.get()) is not None:
-                t, fid, data, rx, error = item
-                ts = t0 + t
-                ext = bool(fid & 0x80000000)
-                arb = fid & (0x1FFFFFFF if ext or error else 0x7FF)
-                # channel None: the BLF writer's own channel 1 (CAN1)
-                blf.on_message_received(can.Message(timestamp=ts, arbitration_id=arb, data=data, is_rx=rx,
-                                                    is_extended_id=ext, is_error_frame=error, check=False))
-                if error:
-                    text.write(f"({ts:.6f}) {channel} {0x20000000 | arb:08X}#{data.hex().upper()}\n")
-                else:
-                    ident = f"{arb:08X}" if ext else f"{arb:03X}"
-                    text.write(f"({ts:.6f}) {channel} {ident}#{data.hex().upper()} {'R' if rx else 'T'}\n")
-        except BaseException as exc:  # a full disk: reported by close(), the run goes on
-            self._error = exc
-
-    def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join()
-        self.blf.stop()
-        self.text.close()
-        if self._error is not None:
-            raise CanRigError(f"writing the frame logs {self.paths[0].parent} failed: {self._error}")
-
-
 class CanTransport:
     """The rig's side of a CAN bus in lockstep with one controller.
 
@@ -252,7 +216,7 @@ class CanTransport:
     def _open_port(self) -> RawSocketCan | PythonCanPort:
         if self.interface == "socketcan":
             try:
-                return RawSocketCan(self.channel)
+                return RawSocketCan(self.channel, wake_ids=(AUXCMD_ID,))
             except OSError as exc:
                 raise CanRigError(f"cannot open socketcan:{self.channel}: {exc} (does {self.channel} exist and "
                                   f"is it up? `ip link add {self.channel} type vcan; ip link set up "
@@ -304,16 +268,18 @@ class CanTransport:
             self.proc = start_controller(self.channel, "lockstep", self.reply_timeout_s)
         self.down = False
 
-    def _note(self, step: int, order: int, fid: int, data: bytes, rx: bool, error: bool) -> None:
-        """Statistics and logs for one frame of `step` (order 0: the rig's frames up to
-        RIG_Sync; 1: what followed)."""
-        t = step * 0.01
-        if error:
-            self.stats.error_frames += 1
+    def _note(self, step: int, order: int, frames: list, rx: bool) -> None:
+        """Statistics and logs for frames of `step`: the rig's (order 0, up to RIG_Sync;
+        (identifier, payload) tuples) or received ones (order 1, what followed; with
+        the error flag)."""
+        if rx:
+            data = [f for f in frames if not f[2]]
+            self.stats.error_frames += len(frames) - len(data)
         else:
-            self.stats.add(t, order, fid & 0x1FFFFFFF, data)
+            data = frames
+        self.stats.add_many(step * 0.01, order, data)
         if self.log is not None:
-            self.log.add(t, fid, data, rx, error)
+            self.log.add(step * STEP_NS, frames, rx)
 
     def exchange(self, step: int, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
         self._step = step
@@ -324,8 +290,7 @@ class CanTransport:
             self.port.send_many(out)
         except (can.CanError, OSError) as exc:
             raise CanRigError(f"send on {self.interface}:{self.channel} failed: {exc}") from None
-        for fid, data in out:
-            self._note(step, 0, fid, data, rx=False, error=False)
+        self._note(step, 0, out, rx=False)
         replies: list[tuple[int, bytes]] = []
         if self.down:
             self._take(step, self._receive(0.0), replies)
@@ -336,10 +301,17 @@ class CanTransport:
             return replies
         deadline = time.monotonic() + self.reply_timeout_s
         next_check = 0.0
+        woken = not self.port.has_wake
         while True:
             # Short slices; between them the controller's process is asked whether it is
             # still there. Only a live controller silent for reply_timeout_s is an error.
-            got = self._receive(POLL_S)
+            # Until its VCU_AuxCmd came the rig sleeps on the wake socket; then it reads
+            # the frames (and waits on the frame socket for any still being delivered).
+            if not woken:
+                woken = self.port.wait_wake(POLL_S)
+                got = self._receive(0.0) if woken else []
+            else:
+                got = self._receive(POLL_S)
             now = time.monotonic()
             if not got or now >= next_check:
                 why = self._controller_dead()
@@ -366,12 +338,13 @@ class CanTransport:
         VCU_AuxCmd; True once that came (what followed it is held for the next step, so
         VCU_Status always reaches the nodes one step later, however the frames batch)."""
         for i, (fid, data, error) in enumerate(frames):
-            self._note(step, 1, fid, data, rx=True, error=error)
             if not error and fid in VCU_IDS:
                 replies.append((fid, data))
                 if fid == AUXCMD_ID and not self.down:
+                    self._note(step, 1, frames[:i + 1], rx=True)
                     self._held = list(frames[i + 1:])  # noted when taken, under that step
                     return True
+        self._note(step, 1, frames, rx=True)
         return False
 
     def statistics(self) -> dict:
@@ -397,5 +370,8 @@ class CanTransport:
                 self._take(self._step, [*self._held, *self._receive(0.0)], [])
             self.port.shutdown()
         if self.log is not None:
-            self.log.close()
+            try:
+                self.log.close()
+            except FrameLogError as exc:
+                raise CanRigError(str(exc)) from None
         return (report or b"").decode(errors="replace").strip()

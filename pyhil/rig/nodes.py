@@ -23,7 +23,7 @@ from collections import Counter
 
 from cantools.database.can import Database
 
-from pyhil.can.codec import SignalRanges
+from pyhil.can.codec import IntelPacker, SignalRanges
 from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID, STATUS_ID
 from pyhil.can.e2e import crc8_j1850
 from pyhil.can.transport import ControllerLostError
@@ -69,8 +69,9 @@ class RigNodes:
         self._plan = []
         for m in self.msgs:
             names = tuple(s for s, _ in SENSOR_FRAMES[m.name])
+            packer = IntelPacker.for_message(m, names)
             self._plan.append((m, m.cycle_time, m.frame_id, bytes((m.frame_id & 0xFF, m.frame_id >> 8)), names,
-                               sensor_values(m.name), SignalRanges(m, names)))
+                               sensor_values(m.name), SignalRanges(m, names), packer))
         self.modes = (0, 0, 0.0)
         self._k = 0
         timeout = plant.params.rig.command_timeout_ms if command_timeout_ms is None else command_timeout_ms
@@ -92,18 +93,22 @@ class RigNodes:
         enc_cache = self._enc_cache
         counter = self._counter
         r = self.readings
-        for m, cycle, fid, id_bytes, names, values, ranges in self._plan:
+        for m, cycle, fid, id_bytes, names, values, ranges, packer in self._plan:
             if ms % cycle:
                 continue
             key = values(r)
             hit = enc_cache.get(fid)
             if hit is None or hit[0] != key:
-                # cantools encodes; identical values reuse the encoding, and each of the
-                # 16 counter values its sealed frame.
+                # Identical values reuse the encoding, and each of the 16 counter values
+                # its sealed frame.
                 checked, bad = ranges.check(key, "saturate")
-                sig = dict(zip(names, checked, strict=True))
-                sig["alive_counter"] = sig["checksum"] = 0
-                hit = (key, m.encode(sig, strict=False, padding=False), [None] * 16, bad)
+                if packer is not None:
+                    body = packer.pack(checked)
+                else:
+                    sig = dict(zip(names, checked, strict=True))
+                    sig["alive_counter"] = sig["checksum"] = 0
+                    body = m.encode(sig, strict=False, padding=False)
+                hit = (key, body, [None] * 16, bad)
                 enc_cache[fid] = hit
             for name in hit[3]:
                 self.range_errors[f"{m.name}.{name}"] += 1
