@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from pyhil import __version__
+from pyhil.argtypes import output_dir
 from pyhil.errors import UserError
 
 log = logging.getLogger("pyhil")
@@ -222,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", type=Path, help="the scenario file (TOML, see scenarios/)")
     r.add_argument("--bus", help=BUS_HELP)
     r.add_argument("--attach", action="store_true", help="with a CAN bus: use the controller already on it")
-    r.add_argument("--out", type=Path, required=True, help="output directory (created; this run's files replace "
+    r.add_argument("--out", type=output_dir, required=True, help="output directory (created; this run's files replace "
                    "those of an earlier run)")
     r.add_argument("--trace-hz", type=_trace_hz, metavar="HZ",
                    help=f"trace.csv rate, {TRACE_HZ_MIN:g} to {TRACE_HZ_MAX:g} Hz (default: the scenario's, else 10)")
@@ -250,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("paths", type=Path, nargs="*", default=[Path("scenarios/faults")],
                    help="scenario files or directories (default scenarios/faults)")
     f.add_argument("--bus", help="sim (default: the scenario's), or a python-can INTERFACE:CHANNEL")
-    f.add_argument("--out", type=Path, default=Path("results/faults"),
+    f.add_argument("--out", type=output_dir, default=Path("results/faults"),
                    help="where each scenario's outputs go, one directory each (default results/faults)")
     f.add_argument("--verbose", action="store_true", help="every check, also of passing scenarios")
     f.set_defaults(func=cmd_faults)
@@ -260,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("suite", type=Path, help="a folder of scenario .toml files (or one file)")
     g.add_argument("--bus", help="override every scenario's bus: ideal, sim, or a python-can INTERFACE:CHANNEL "
                    "(socketcan:vcan0: the controller program, one scenario at a time)")
-    g.add_argument("--out", type=Path, help="output folder (default results/regress/SUITE)")
+    g.add_argument("--out", type=output_dir, help="output folder (default results/regress/SUITE)")
     g.add_argument("--update-baseline", action="store_true",
                    help="write each scenario's baseline (SUITE/baselines/) instead of comparing with it")
     g.add_argument("--workers", type=_workers, help="parallel in-process runs (default: the number of cores)")

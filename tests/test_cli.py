@@ -89,6 +89,22 @@ def test_trace_rate_outside_its_range_is_refused(tmp_path, capsys, hz):
     assert not (tmp_path / "o").exists(), "refused before anything is written"
 
 
+@pytest.mark.parametrize("argv", [["run", "SC"], ["faults"], ["regress", "SUITE"], ["hil"], ["mutation"]])
+@pytest.mark.parametrize("under", [False, True])
+def test_an_output_folder_that_is_a_file_is_refused(tmp_path, capsys, argv, under):
+    """--out naming an existing file (or a folder inside one) failed deep in a run with
+    FileExistsError or NotADirectoryError."""
+    (tmp_path / "afile").write_text("keep me")
+    out = tmp_path / "afile" / "sub" if under else tmp_path / "afile"
+    args = [str(short_scenario(tmp_path)) if a == "SC" else str(tmp_path) if a == "SUITE" else a for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*args, "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "is not a folder" in err and "Traceback" not in err
+    assert (tmp_path / "afile").read_text() == "keep me"
+
+
 @pytest.mark.parametrize("hz", ["0.1", "10", "100"])
 def test_trace_rates_of_the_documented_range_are_taken(hz):
     args = cli.build_parser().parse_args(["run", "s.toml", "--out", "o", "--trace-hz", hz])

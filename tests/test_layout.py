@@ -11,7 +11,7 @@ import pyhil
 
 PKG = Path(pyhil.__file__).parent
 ROOT = PKG.parent
-ORDER = ["errors", "resources", "parallel", "controller", "can", "plant", "design", "rig", "report", "regress", "codegen",
+ORDER = ["errors", "argtypes", "resources", "parallel", "controller", "can", "plant", "design", "rig", "report", "regress", "codegen",
          "tools", "cli"]
 
 

@@ -74,6 +74,34 @@ def test_bad_cycles_name_file_and_line(tmp_path, rows, needle):
     assert f"{csv}:" in str(exc.value) and needle in str(exc.value)
 
 
+@pytest.mark.parametrize("rows, needle", [
+    ("0,0\n\n\n1,-3\n", ":5: negative speed_kmh"),  # blank lines count as lines of the file
+    ("0,0\n\n1,2\n\n1,3\n", ":6: time_s must increase"),
+])
+def test_bad_rows_are_named_by_their_line_in_the_file(tmp_path, rows, needle):
+    csv = tmp_path / "c.csv"
+    csv.write_text("time_s,speed_kmh\n" + rows)
+    with pytest.raises(DataFileError, match=needle):
+        load_cycle(csv)
+
+
+def test_a_semicolon_csv_gets_a_hint(tmp_path):
+    csv = tmp_path / "c.csv"
+    csv.write_text("time_s;speed_kmh\n0;0\n1;5\n")
+    with pytest.raises(DataFileError, match="semicolons: save the CSV comma-separated"):
+        load_cycle(csv)
+
+
+def test_a_cycle_that_begins_at_speed_is_refused(tmp_path):
+    """The bus starts at rest: a CSV that begins at 30 km/h would start with a step the
+    driver cannot follow (start_s has the same rule)."""
+    (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,30\n1,30\n2,0\n")
+    with pytest.raises(ScenarioError, match="begins at 30.0 km/h.*cycle.start_s"):
+        load_scenario(write(tmp_path, '[cycle]\npath = "c.csv"\n[battery]\nsoc_initial_pct = 40\n'))
+    (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,2\n1,30\n2,0\n")
+    assert load_scenario(tmp_path / "s.toml").cycle.speed_kmh[0] == 2.0  # at the 2 km/h limit: taken
+
+
 def test_cycle_by_path_relative_to_scenario(tmp_path):
     (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,0\n1,10\n2,10\n3,0\n")
     sc = load_scenario(write(tmp_path, '[cycle]\npath = "c.csv"\nrepetitions = 2\n[battery]\nsoc_initial_pct = 40\n'))

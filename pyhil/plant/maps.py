@@ -30,10 +30,15 @@ class DataFileError(UserError):
     """A data file is missing or malformed; the message names the file and line."""
 
 
+LINE = "#line"  # read_csv_columns: the key of the rows' line numbers
+
+
 def read_csv_columns(
     path: Path, columns: tuple[str, ...], optional: tuple[str, ...] = ()
 ) -> dict[str, np.ndarray]:
-    """Read named numeric columns; empty cells in `optional` columns become NaN."""
+    """Read named numeric columns; empty cells in `optional` columns become NaN. The
+    key LINE holds each row's line number in the file (blank lines are skipped, so a
+    row's index is not its line), for messages about a row."""
     if not path.is_file():
         raise DataFileError(f"{path}: file not found")
     try:
@@ -42,8 +47,12 @@ def read_csv_columns(
             header = reader.fieldnames or []
             missing = [c for c in columns + optional if c not in header]
             if missing:
-                raise DataFileError(f"{path}:1: missing column(s) {', '.join(missing)}")
+                hint = ""
+                if len(header) == 1 and ";" in header[0]:
+                    hint = " (the header is one field with semicolons: save the CSV comma-separated)"
+                raise DataFileError(f"{path}:1: missing column(s) {', '.join(missing)}{hint}")
             out: dict[str, list[float]] = {c: [] for c in columns + optional}
+            lines: list[int] = []
             for row in reader:
                 line = reader.line_num
                 if None in row:  # more fields than the header: a shifted row, e.g. "1,5" for 1.5
@@ -66,19 +75,21 @@ def read_csv_columns(
                     if not math.isfinite(value):
                         raise DataFileError(f"{path}:{line}: column {c!r}: not finite")
                     out[c].append(value)
+                lines.append(line)
     except UnicodeDecodeError as exc:
         raise DataFileError(f"{path}: not a text CSV file ({exc.reason})") from None
     if not out[columns[0]]:
         raise DataFileError(f"{path}: no data rows")
-    return {c: np.asarray(v, dtype=float) for c, v in out.items()}
+    result = {c: np.asarray(v, dtype=float) for c, v in out.items()}
+    result[LINE] = np.asarray(lines, dtype=np.int64)
+    return result
 
 
-def _require_increasing(path: Path, name: str, values: np.ndarray) -> None:
-    bad = np.nonzero(np.diff(values) <= 0)[0]
-    if bad.size:
-        # +2: header line plus 1-based rows; report the row that breaks the order.
+def _require_increasing(path: Path, name: str, cols: dict[str, np.ndarray]) -> None:
+    bad = np.nonzero(np.diff(cols[name]) <= 0)[0]
+    if bad.size:  # the row that breaks the order
         raise DataFileError(
-            f"{path}:{int(bad[0]) + 3}: column {name!r} must increase strictly"
+            f"{path}:{int(cols[LINE][bad[0] + 1])}: column {name!r} must increase strictly"
         )
 
 
@@ -134,7 +145,7 @@ def load_engine(params: Params, data_dir: Path = DATA_DIR) -> EngineMap:
     )
     p_fl = data_dir / "engine_advisor_FC_CI205_ddc_s50_max_torque.csv"
     fl = read_csv_columns(p_fl, ("engine_speed_rpm", "max_torque_Nm_derived"))
-    _require_increasing(p_fl, "engine_speed_rpm", fl["engine_speed_rpm"])
+    _require_increasing(p_fl, "engine_speed_rpm", fl)
     return EngineMap(xs, ys * k, table, fl["engine_speed_rpm"], fl["max_torque_Nm_derived"] * k)
 
 
@@ -193,7 +204,7 @@ def load_motor(which: str, params: Params, data_dir: Path = DATA_DIR) -> MotorMa
     xs, ys, table = _grid(p_eff, e["speed_rpm"], e["torque_Nm"], e["efficiency_fraction"], ("speed", "torque"))
     p_lim = data_dir / lim_file
     lim = read_csv_columns(p_lim, ("speed_rpm", lim_col))
-    _require_increasing(p_lim, "speed_rpm", lim["speed_rpm"])
+    _require_increasing(p_lim, "speed_rpm", lim)
     return MotorMap(which, xs * ks, ys * kt, table, lim["speed_rpm"] * ks, lim[lim_col] * kt, rated)
 
 
@@ -212,7 +223,7 @@ class CellData:
 def load_cell(data_dir: Path = DATA_DIR) -> CellData:
     p_ocv = data_dir / "battery_lfp_a123_26650_ocv_25C.csv"
     o = read_csv_columns(p_ocv, ("soc_fraction", "ocv_estimate_V"))
-    _require_increasing(p_ocv, "soc_fraction", o["soc_fraction"])
+    _require_increasing(p_ocv, "soc_fraction", o)
     p_r = data_dir / "battery_lfp_a123_26650_resistance_1s_25C.csv"
     r = read_csv_columns(
         p_r, ("soc_center",), optional=("r_discharge_1s_median_ohm", "r_charge_1s_median_ohm")

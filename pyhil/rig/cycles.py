@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pyhil.plant.maps import DATA_DIR, DataFileError, read_csv_columns
+from pyhil.plant.maps import DATA_DIR, LINE, DataFileError, read_csv_columns
 
 NAMED = {
     "ccbc": "cycle_ccbc_china_city_bus_1hz.csv",
@@ -68,20 +68,20 @@ def load_cycle(spec: str | Path, base: Path | None = None) -> Cycle:
                 f"{spec}: not a shipped cycle ({', '.join(sorted(NAMED))}) nor a CSV file"
             )
     cols = read_csv_columns(path, ("time_s", "speed_kmh"))
-    t, v = cols["time_s"], cols["speed_kmh"]
+    t, v, line = cols["time_s"], cols["speed_kmh"], cols[LINE]
     if t.size < 2:
         raise DataFileError(f"{path}: a cycle needs at least two samples")
     dt = np.diff(t)
     if (dt <= 0).any():
         i = int(np.nonzero(dt <= 0)[0][0])
-        raise DataFileError(f"{path}:{i + 3}: time_s must increase strictly")
+        raise DataFileError(f"{path}:{line[i + 1]}: time_s must increase strictly")
     if (dt > MAX_GAP_S).any():
         i = int(np.nonzero(dt > MAX_GAP_S)[0][0])
-        raise DataFileError(f"{path}:{i + 3}: gap of {dt[i]:g} s in time_s (at most {MAX_GAP_S:g} s)")
+        raise DataFileError(f"{path}:{line[i + 1]}: gap of {dt[i]:g} s in time_s (at most {MAX_GAP_S:g} s)")
     if (v < 0).any():
         i = int(np.nonzero(v < 0)[0][0])
-        raise DataFileError(f"{path}:{i + 2}: negative speed_kmh {v[i]:g}")
+        raise DataFileError(f"{path}:{line[i]}: negative speed_kmh {v[i]:g}")
     if (v > MAX_SPEED_KMH).any():
         i = int(np.nonzero(v > MAX_SPEED_KMH)[0][0])
-        raise DataFileError(f"{path}:{i + 2}: speed_kmh {v[i]:g} beyond {MAX_SPEED_KMH:g} km/h")
+        raise DataFileError(f"{path}:{line[i]}: speed_kmh {v[i]:g} beyond {MAX_SPEED_KMH:g} km/h")
     return Cycle(name, t - t[0], v)

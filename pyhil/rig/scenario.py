@@ -146,6 +146,10 @@ def load_scenario(path: Path | str) -> Scenario:
         raise ScenarioError(f"{path}: field 'cycle.{'name' if 'name' in cyc else 'path'}': {exc}") from None
     if "start_s" in cyc:
         cycle = _window_start(path, cycle, cyc["start_s"])
+    elif cycle.speed_kmh[0] > START_MAX_KMH:
+        raise ScenarioError(f"{path}: cycle {cycle.name!r} begins at {cycle.speed_kmh[0]:.1f} km/h; the bus "
+                            f"starts at rest, so a cycle must begin at a stop (<= {START_MAX_KMH:g} km/h): "
+                            "pick one with 'cycle.start_s' or add a standstill row at its start")
     if "duration_s" in cyc:
         cycle = cycle.first(_in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s))
     veh, bat, run = doc.get("vehicle", {}), doc["battery"], doc.get("run", {})

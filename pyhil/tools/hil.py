@@ -45,6 +45,7 @@ from pathlib import Path
 
 import can
 
+from pyhil.argtypes import output_dir
 from pyhil.can.codec import FrameCodec
 from pyhil.can.e2e import frame_checksum
 from pyhil.can.transport import CanRigError, ControllerLostError, open_bus, start_controller, vcu_program
@@ -520,7 +521,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--iface", default="vcan0", help="the SocketCAN interface (default vcan0)")
     ap.add_argument("--scenario", type=Path, help="the lockstep scenario (default: the checkout's "
                     f"{DEFAULT_SCENARIO})")
-    ap.add_argument("--out", type=Path, help="report directory (default: the checkout's results/hil)")
+    ap.add_argument("--out", type=output_dir, help="report directory (default: the checkout's results/hil)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -45,6 +45,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from pyhil.argtypes import output_dir
 from pyhil.errors import UserError
 from pyhil.parallel import ParallelError, run_jobs
 from pyhil.resources import checkout
@@ -461,7 +462,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--max", type=int, help="a deterministic sample of N mutants (seeded by --seed)")
     ap.add_argument("--seed", type=int, default=1, help="the sampling seed (default 1)")
     ap.add_argument("--list", action="store_true", help="print the mutants and exit")
-    ap.add_argument("--out", type=Path, help="report dir (default: the checkout's results/mutation)")
+    ap.add_argument("--out", type=output_dir, help="report dir (default: the checkout's results/mutation)")
     ap.add_argument("--work-dir", type=Path, help="builds (default: the checkout's build/mutation)")
     ap.add_argument("--scheduler", help="address of an existing Dask scheduler (default: a LocalCluster)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
