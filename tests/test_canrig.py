@@ -113,3 +113,51 @@ def test_vcu_program_options():
     assert r.returncode == 2 and "usage" in r.stderr
     r = subprocess.run([str(vcu_program()), "--iface", "nosuchcan0", "--clock", "lockstep"], capture_output=True, text=True)
     assert r.returncode == 3 and "no CAN interface 'nosuchcan0'" in r.stderr
+
+
+class _Port:
+    """A port whose receive hands out scripted batches, one per call."""
+
+    has_wake = False
+
+    def __init__(self, batches):
+        self.batches = list(batches)
+        self.sent = []
+
+    def send_many(self, frames):
+        self.sent.append(frames)
+
+    def recv_all(self, timeout):
+        return self.batches.pop(0) if self.batches else []
+
+    def wait_wake(self, timeout):
+        return True
+
+
+def test_frames_after_the_auxcmd_are_logged_under_the_step_that_sent_them(tmp_path):
+    """VCU_Status follows VCU_AuxCmd; when it came in the same batch it was held for the
+    next step's replies and logged one step late (10 ms off in frames.blf/.log)."""
+    from pyhil.can.busstats import BusStats
+    from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID, STATUS_ID
+    from pyhil.can.transport import CanTransport
+
+    class Log:
+        def __init__(self):
+            self.rows = []
+
+        def add(self, t_ns, frames, rx):
+            self.rows += [(t_ns, f[0], rx) for f in frames]
+
+    t = CanTransport.__new__(CanTransport)
+    t.inject, t.down, t._held, t._step, t.replies_seen = None, False, [], 0, 0
+    t.reply_timeout_s, t.proc, t.node = 10.0, None, None
+    t.stats, t.log = BusStats(500_000, {}), Log()
+    step0 = [(PTCMD_ID, bytes(8), False), (AUXCMD_ID, bytes(8), False), (STATUS_ID, bytes(8), False)]
+    step1 = [(PTCMD_ID, bytes(8), False), (AUXCMD_ID, bytes(8), False)]
+    t.port = _Port([step0, step1])
+    assert [f for f, _ in t.exchange(0, [])] == [PTCMD_ID, AUXCMD_ID]
+    assert [f for f, _ in t.exchange(1, [])] == [STATUS_ID, PTCMD_ID, AUXCMD_ID], "Status reaches the nodes next step"
+    got = [(ns, fid) for ns, fid, rx in t.log.rows if rx]
+    assert (0, STATUS_ID) in got and (10_000_000, STATUS_ID) not in got, "logged when it came"
+    assert sorted(got) == [(0, PTCMD_ID), (0, AUXCMD_ID), (0, STATUS_ID), (10_000_000, PTCMD_ID),
+                           (10_000_000, AUXCMD_ID)], "every frame once"

@@ -96,7 +96,7 @@ def test_a_cycle_that_begins_at_speed_is_refused(tmp_path):
     """The bus starts at rest: a CSV that begins at 30 km/h would start with a step the
     driver cannot follow (start_s has the same rule)."""
     (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,30\n1,30\n2,0\n")
-    with pytest.raises(ScenarioError, match="begins at 30.0 km/h.*cycle.start_s"):
+    with pytest.raises(ScenarioError, match=r"begins at 30\.0 km/h.*cycle\.start_s"):
         load_scenario(write(tmp_path, '[cycle]\npath = "c.csv"\n[battery]\nsoc_initial_pct = 40\n'))
     (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,2\n1,30\n2,0\n")
     assert load_scenario(tmp_path / "s.toml").cycle.speed_kmh[0] == 2.0  # at the 2 km/h limit: taken

@@ -296,7 +296,7 @@ class CanTransport:
             self._take(step, self._receive(0.0), replies)
             return []
         held, self._held = self._held, []
-        if self._take(step, held, replies):
+        if self._take(step, held, replies, note=False):
             self.replies_seen += len(replies)
             return replies
         deadline = time.monotonic() + self.reply_timeout_s
@@ -333,18 +333,20 @@ class CanTransport:
         except (can.CanError, OSError) as exc:
             raise CanRigError(f"receive on {self.interface}:{self.channel} failed: {exc}") from None
 
-    def _take(self, step: int, frames: list, replies: list[tuple[int, bytes]]) -> bool:
-        """File received frames under `step`, the controller's in `replies` up to its
-        VCU_AuxCmd; True once that came (what followed it is held for the next step, so
-        VCU_Status always reaches the nodes one step later, however the frames batch)."""
+    def _take(self, step: int, frames: list, replies: list[tuple[int, bytes]], note: bool = True) -> bool:
+        """File received frames under `step` (logs and statistics; `note` False: held
+        frames, filed when they came), the controller's in `replies` up to its
+        VCU_AuxCmd; True once that came. What followed it is held for the next step's
+        replies, so VCU_Status always reaches the nodes one step later however the
+        frames batch, but it is logged under the step in which the controller sent it."""
+        if note:
+            self._note(step, 1, frames, rx=True)
         for i, (fid, data, error) in enumerate(frames):
             if not error and fid in VCU_IDS:
                 replies.append((fid, data))
                 if fid == AUXCMD_ID and not self.down:
-                    self._note(step, 1, frames[:i + 1], rx=True)
-                    self._held = list(frames[i + 1:])  # noted when taken, under that step
+                    self._held = list(frames[i + 1:])
                     return True
-        self._note(step, 1, frames, rx=True)
         return False
 
     def statistics(self) -> dict:
@@ -367,7 +369,7 @@ class CanTransport:
                 self.proc.communicate()
         if self.port is not None:
             with contextlib.suppress(CanRigError):
-                self._take(self._step, [*self._held, *self._receive(0.0)], [])
+                self._take(self._step, self._receive(0.0), [])
             self.port.shutdown()
         if self.log is not None:
             try:
