@@ -47,6 +47,7 @@ def _samples(text: str) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    import datetime
     from dataclasses import replace
 
     from tqdm import tqdm
@@ -74,6 +75,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.update(n - last[0])
             last[0] = n
 
+    started = datetime.datetime.now(datetime.UTC)  # the trace's start, for trace.mf4
     try:
         result = loop.run(args.out, progress)
     finally:
@@ -92,7 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.trace_format == "mf4":
         from pyhil.rig.mdf import write_mdf
 
-        write_mdf(args.out / "trace.csv", args.out / "trace.mf4", f"pyhil run {sc.name} on {bus}")
+        write_mdf(args.out / "trace.csv", args.out / "trace.mf4", f"pyhil run {sc.name} on {bus}", started)
         written += ", trace.mf4"
     report = None if args.no_report else write_report(args.out)
     print(f"{s['distance_km']:.2f} km, {s['fuel_L_per_100km']} L/100 km, {s['elec_kWh_per_100km']} kWh/100 km, "

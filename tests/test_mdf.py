@@ -71,3 +71,13 @@ def test_without_asammdf_the_message_says_what_to_install(run_dir, monkeypatch, 
     with pytest.raises(MdfError, match=r"pip install 'pyhil\[mdf\]'"):
         write_mdf(run_dir / "trace.csv", tmp_path / "x.mf4")
     assert not (tmp_path / "x.mf4").exists()
+
+
+def test_the_start_time_is_the_runs_not_the_conversions(run_dir, tmp_path):
+    """asammdf stamps a new file with the time it is made; the run's start goes in."""
+    import datetime
+
+    start = datetime.datetime(2026, 1, 2, 3, 4, 5, tzinfo=datetime.UTC)
+    write_mdf(run_dir / "trace.csv", tmp_path / "t.mf4", "x", start)
+    with asammdf.MDF(tmp_path / "t.mf4") as mdf:
+        assert mdf.header.start_time == start

@@ -10,6 +10,7 @@ Written from trace.csv once the run has ended (an interrupted run's partial trac
 
 from __future__ import annotations
 
+import datetime
 from enum import IntEnum
 from pathlib import Path
 
@@ -44,8 +45,9 @@ def value_to_text(enum: type[IntEnum]) -> dict[str, object]:
     return conv
 
 
-def write_mdf(trace_csv: Path, out: Path, comment: str = "") -> Path:
-    """trace.csv -> MDF 4.10 at `out`; returns `out`."""
+def write_mdf(trace_csv: Path, out: Path, comment: str = "", start: datetime.datetime | None = None) -> Path:
+    """trace.csv -> MDF 4.10 at `out`; returns `out`. `start`: when the run began (the
+    measurement's start time in the file; else asammdf puts the time of writing)."""
     try:
         from asammdf import MDF, Signal
     except ImportError:
@@ -66,6 +68,8 @@ def write_mdf(trace_csv: Path, out: Path, comment: str = "") -> Path:
         else:
             signals.append(Signal(cols[name], t, name=name, unit=UNITS[name]))
     mdf = MDF(version="4.10")
+    if start is not None:
+        mdf.header.start_time = start
     mdf.append(signals, comment=comment or "pyhil run", common_timebase=True)
     mdf.header.comment = comment or "pyhil run"
     mdf.save(out, overwrite=True)
