@@ -102,6 +102,16 @@ def test_a_cycle_that_begins_at_speed_is_refused(tmp_path):
     assert load_scenario(tmp_path / "s.toml").cycle.speed_kmh[0] == 2.0  # at the 2 km/h limit: taken
 
 
+def test_a_file_name_that_cannot_name_a_scenario_is_refused(tmp_path):
+    """Without a name field the file's stem names the scenario (folders, baselines, the
+    reports): it obeys the name field's rule."""
+    text = '[cycle]\nname = "ccbc"\n[battery]\nsoc_initial_pct = 40\n'
+    with pytest.raises(ScenarioError, match="rename the file or give a field name"):
+        load_scenario(write(tmp_path, text, "bad name&<x>.toml"))
+    assert load_scenario(write(tmp_path, 'name = "ok"\n' + text, "bad name&<x>.toml")).name == "ok"
+    assert load_scenario(write(tmp_path, text, "fine-1.0_x.toml")).name == "fine-1.0_x"
+
+
 def test_cycle_by_path_relative_to_scenario(tmp_path):
     (tmp_path / "c.csv").write_text("time_s,speed_kmh\n0,0\n1,10\n2,10\n3,0\n")
     sc = load_scenario(write(tmp_path, '[cycle]\npath = "c.csv"\nrepetitions = 2\n[battery]\nsoc_initial_pct = 40\n'))

@@ -167,8 +167,13 @@ def load_scenario(path: Path | str) -> Scenario:
     from pyhil.rig.expect import parse_expect  # here, not at the top: expect imports this module
 
     expect = parse_expect(str(path), doc.get("expect"), BUS_MODES)
+    name = doc.get("name", path.stem)
+    if not NAME_RE.fullmatch(name) or name in (".", ".."):  # a file name's stem
+        raise ScenarioError(f"{path}: the file's name {name!r} is the scenario's name, which names output "
+                            "folders and baselines: letters, digits, '_', '-' and '.' only; rename the file "
+                            "or give a field name = \"...\"")
     return Scenario(
-        name=doc.get("name", path.stem),
+        name=name,
         description=doc.get("description", ""),
         cycle=cycle,
         payload_kg=_in_range(path, "vehicle.payload_kg", veh.get("payload_kg", 2800.0), 0.0, 8000.0),
