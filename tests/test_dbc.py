@@ -110,3 +110,21 @@ def test_required_names_are_the_ones_the_code_uses():
             assert re.search(rf"\b{sig}\b", code), f"{msg}.{sig}"
     assert set(REQUIRED) == {m.name for m in load_dbc().messages}
     assert {m.name for m in load_dbc().messages if is_e2e(m)} == REQUIRED_E2E
+
+
+def test_a_value_table_of_a_removed_signal_says_where_and_what_to_do(tmp_path):
+    """Deleting a signal by hand leaves its VAL_ line; cantools' message named neither
+    the line nor the fix."""
+    import pytest
+
+    from pyhil.can.dbc import DbcError
+
+    lines = DEFAULT_DBC.read_text().splitlines()
+    kept = [ln for ln in lines if not ln.lstrip().startswith("SG_ series_sub ")]
+    assert len(kept) == len(lines) - 1
+    bad = tmp_path / "bad.dbc"
+    bad.write_text("\n".join(kept) + "\n")
+    line = next(i + 1 for i, ln in enumerate(kept) if ln.startswith("VAL_ 257 series_sub"))
+    with pytest.raises(DbcError, match=rf"line {line}: VAL_ 257 series_sub\): the signal was removed or renamed; "
+                                       "delete its VAL_ line, or restore the signal"):
+        load_dbc(bad)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cantools
@@ -58,12 +59,28 @@ def load_dbc(path: Path | str = DEFAULT_DBC) -> Database:
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises several types for bad syntax
-        raise DbcError(f"{path}: cannot parse DBC: {exc}") from None
+        raise DbcError(f"{path}: cannot parse DBC: {_explain(path, exc)}") from None
     assert isinstance(db, Database)
     for msg in db.messages:
         check_message(path, msg)
     check_required(path, db)
     return db
+
+
+def _explain(path: Path, exc: Exception) -> str:
+    """cantools' message, with where and what to do for what a hand edit leaves behind:
+    VAL_ tables of a signal that was removed or renamed."""
+    text = str(exc).strip().strip('"')
+    stale = re.findall(r"VAL_ (\d+) (\w+)", text) if "unused VAL_" in text else []
+    if not stale:
+        return text
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    where = []
+    for frame_id, sig in stale:
+        at = [i + 1 for i, ln in enumerate(lines) if re.match(rf"\s*VAL_\s+{frame_id}\s+{sig}\b", ln)]
+        where.append(f"line {at[0]}: VAL_ {frame_id} {sig}" if at else f"VAL_ {frame_id} {sig}")
+    return (f"value tables for signals that message does not have ({'; '.join(where)}): the signal was "
+            "removed or renamed; delete its VAL_ line, or restore the signal")
 
 
 def check_required(path: Path, db: Database) -> None:
