@@ -314,6 +314,11 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"pyhil: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # A Ctrl-C that a command does not handle itself (a second one while a parallel
+        # run shuts its cluster down): the shell's status for it, no traceback.
+        print("\npyhil: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -17,6 +17,9 @@ from pyhil.errors import UserError
 
 J = TypeVar("J")
 R = TypeVar("R")
+# A live scheduler answers within a second; a mistyped address should not hold a run
+# for long (distributed waits 30 s by default).
+SCHEDULER_TIMEOUT_S = 10
 
 
 class ParallelError(UserError):
@@ -74,9 +77,10 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], workers: int, scheduler: s
         stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": 0}))
         if scheduler:
             try:
-                client = stack.enter_context(Client(scheduler, timeout=30))
+                client = stack.enter_context(Client(scheduler, timeout=SCHEDULER_TIMEOUT_S))
             except (OSError, ValueError, TypeError) as exc:
-                raise ParallelError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+                raise ParallelError(f"cannot reach the Dask scheduler {scheduler} (waited {SCHEDULER_TIMEOUT_S} s): "
+                                    f"{exc}; is it running, and is the address tcp://HOST:PORT?") from None
         else:
             # dashboard_address=None does not disable the dashboard (dask/distributed#8136):
             # a free port, so that two clusters on one machine do not warn

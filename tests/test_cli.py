@@ -5,6 +5,7 @@ terminal."""
 from __future__ import annotations
 
 import argparse
+import socket
 import subprocess
 import sys
 import tomllib
@@ -50,6 +51,31 @@ def test_a_bug_keeps_its_traceback(tmp_path, monkeypatch, exc):
     monkeypatch.setattr("pyhil.rig.scenario.load_scenario", broken)
     with pytest.raises(type(exc)):
         cli.main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")])
+
+
+def test_an_unhandled_ctrl_c_is_exit_130_without_a_traceback(tmp_path, capsys, monkeypatch):
+    """A second Ctrl-C while a parallel run's cluster shuts down came out of Dask as a
+    traceback."""
+
+    def interrupted(_path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("pyhil.rig.scenario.load_scenario", interrupted)
+    assert cli.main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 130
+    assert capsys.readouterr().err.strip() == "pyhil: interrupted"
+
+
+def test_an_unreachable_scheduler_is_a_user_error_soon(monkeypatch):
+    """A mistyped scheduler address held a run for Dask's 30 s default."""
+    from pyhil import parallel
+
+    monkeypatch.setattr(parallel, "SCHEDULER_TIMEOUT_S", 1)
+    with socket.socket() as s:  # a port nobody listens on: bound, never listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with pytest.raises(parallel.ParallelError, match=rf"cannot reach the Dask scheduler tcp://127.0.0.1:{port} "
+                                                         r"\(waited 1 s\)"):
+            parallel.run_jobs(abs, [1, 2], workers=2, scheduler=f"tcp://127.0.0.1:{port}")
 
 
 def test_every_user_error_class_derives_from_user_error():
