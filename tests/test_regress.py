@@ -3,6 +3,7 @@ here (a 30 s cycle), so that every verdict is known beforehand."""
 
 from __future__ import annotations
 
+import json
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -239,8 +240,27 @@ def test_a_behaviour_change_fails_against_the_baseline(suite, tmp_path):
     assert run(suite, out) == 1
     cases = junit_cases(out / "junit.xml")
     assert cases[("a", "baseline.tm_trq_Nm")] == "failure"
+    assert cases[("a", "baseline.inputs")] == "failure", "the scenario itself was edited"
+    assert "(mass_kg: 13100.0 -> 18300.0)" in (out / "regress.md").read_text(), "5200 kg more payload"
     assert (out / "a" / "baseline_diff.png").is_file()
     assert "Change against the baseline" in (out / "regress.md").read_text()
+
+
+def test_a_cycle_edited_in_place_is_named_and_an_old_baseline_has_no_inputs_check(suite, tmp_path):
+    (suite / "a.toml").write_text(scenario("a"))
+    out = tmp_path / "out"
+    assert run(suite, out, "--update-baseline") == 0
+    stored = suite / "baselines" / "a.ideal.json"
+    (suite / "cycle.csv").write_text(CYCLE.replace("\n12,30.00\n", "\n12,29.00\n"))  # one sample, 1 km/h
+    assert (suite / "cycle.csv").read_text() != CYCLE
+    run(suite, out)
+    assert junit_cases(out / "junit.xml")[("a", "baseline.inputs")] == "failure"
+    assert "cycle_sha256" in (out / "regress.md").read_text()
+    base = json.loads(stored.read_text())
+    del base["inputs"]  # a baseline recorded before inputs were kept
+    stored.write_text(json.dumps(base))
+    run(suite, out)
+    assert ("a", "baseline.inputs") not in junit_cases(out / "junit.xml")
 
 
 def test_bit_exactness_against_another_bus_is_judged(suite, tmp_path):

@@ -5,11 +5,15 @@ A baseline is `SUITE/baselines/NAME.BUS.json` (BUS: `ideal`, or `sim` for every
 frame-level run: `sim` and a CAN bus in lockstep give the same trace bit for bit).
 `pyhil regress SUITE --update-baseline` writes them; a normal run compares with the
 scenario's tolerances (`[expect.tolerance]`, defaults in pyhil.rig.expect) and
-fails on a change larger than those, with a plot of the difference.
+fails on a change larger than those, with a plot of the difference. It also records
+the scenario's inputs (`inputs`: cycle, its fingerprint, mass, grade, SoC, faults): a
+run of an edited scenario against an old baseline fails as such, not as a behaviour
+change (baselines without them, from before, are compared as they are).
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
@@ -20,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pyhil.rig.expect import FIGURE_TOL, SIGNAL_TOL, Expect, Verdict
-from pyhil.rig.scenario import ScenarioError
+from pyhil.rig.scenario import Scenario, ScenarioError
 
 FORMAT = 2  # 2: a min/max envelope per interval (1: one sample per interval)
 BASELINE_HZ = 1.0  # one interval per second ...
@@ -58,11 +62,38 @@ def envelope(trace: Mapping[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
-def make(summary: Mapping[str, Any], trace: Mapping[str, np.ndarray], bus: str) -> dict[str, Any]:
+def inputs(sc: Scenario) -> dict[str, Any]:
+    """What the scenario feeds the run, as a baseline records it: readable fields, and
+    fingerprints of the cycle's samples and of the faults (a CSV edited in place)."""
+    cyc = np.stack([np.round(sc.cycle.time_s, 6), np.round(sc.cycle.speed_kmh, 6)])
+    return {
+        "cycle": sc.cycle.name,
+        "cycle_s": round(float(sc.cycle.duration_s), 3),
+        "cycle_sha256": hashlib.sha256(np.ascontiguousarray(cyc, dtype="<f8").tobytes()).hexdigest()[:16],
+        "mass_kg": round(float(sc.mass_kg), 3),
+        "grade_pct": sc.grade_pct,
+        "soc_initial_pct": sc.soc_initial_pct,
+        "capacity_Ah": sc.capacity_Ah,
+        "driver_releases": [list(r) for r in sc.driver_releases],
+        "faults_sha256": hashlib.sha256(repr(sc.faults).encode()).hexdigest()[:16] if sc.faults else None,
+    }
+
+
+def changed_inputs(base: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """The inputs that differ, as 'field: baseline -> now' (none for an old baseline)."""
+    was = base.get("inputs")
+    if was is None:
+        return []
+    return [f"{k}: {was.get(k)!r} -> {now.get(k)!r}" for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
+
+
+def make(summary: Mapping[str, Any], trace: Mapping[str, np.ndarray], bus: str,
+         scenario_inputs: Mapping[str, Any] | None = None) -> dict[str, Any]:
     return {
         "format": FORMAT,
         "scenario": summary["scenario"],
         "bus": bus_class(bus),
+        "inputs": dict(scenario_inputs) if scenario_inputs is not None else None,
         "figures": {k: summary.get(k) for k in FIGURE_TOL},
         "mode_switches": [[s["t_s"], s["from"], s["to"]] for s in summary["mode_switches"]],
         "trace": envelope(trace),
@@ -82,6 +113,8 @@ def _valid(base: Any) -> str | None:
                       ("trace", dict)):
         if not isinstance(base.get(key), kind):
             return f"'{key}' missing or of the wrong type"
+    if base.get("inputs") is not None and not isinstance(base["inputs"], dict):
+        return "'inputs' is not a table"
     if any(not (isinstance(s, list) and len(s) == 3 and _num(s[0]) and isinstance(s[1], str)
                 and isinstance(s[2], str)) for s in base["mode_switches"]):
         return "'mode_switches' entries are not [t_s, from, to]"
@@ -118,7 +151,7 @@ def read(path: Path) -> dict[str, Any]:
     return base
 
 
-Changed = dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+Changed = dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]]
 
 
 def _signal(starts: np.ndarray, t_end: float, lo: np.ndarray, hi: np.ndarray, t: np.ndarray, v: np.ndarray,
@@ -155,7 +188,8 @@ def _signal(starts: np.ndarray, t_end: float, lo: np.ndarray, hi: np.ndarray, t:
 def compare(base: Mapping[str, Any], summary: Mapping[str, Any], trace: Mapping[str, np.ndarray],
             e: Expect) -> tuple[list[Verdict], Changed]:
     """Verdicts per figure, for the switches and per signal; and, for the signals that
-    changed beyond their tolerance, (interval starts, min, max, t, run) for the plot."""
+    changed beyond their tolerance, (interval starts, min, max, t, run, tolerance) for
+    the plot."""
     out: list[Verdict] = []
     for key, tol in e.figure_tol.items():
         was, now = base["figures"].get(key), summary.get(key)
@@ -192,5 +226,5 @@ def compare(base: Mapping[str, Any], summary: Mapping[str, Any], trace: Mapping[
                            f"within the baseline's envelope +- {tol:g} (time tube {e.time_tol_s:g} s)" if ok else
                            f"{what} at t={at:g} s: {amount:.4g} beyond the tolerance {tol:g}"))
         if not ok:
-            changed[key] = (bt, lo, hi, t_now, v)
+            changed[key] = (bt, lo, hi, t_now, v, tol)
     return out, changed

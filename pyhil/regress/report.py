@@ -21,20 +21,25 @@ STATUS = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
 
 
 def plot_baseline_diff(path: Path, name: str, changed: Changed) -> Path:
-    """For each changed signal: the baseline's envelope (min to max per interval) and this
-    run, and below how far the run leaves the envelope."""
+    """For each changed signal: the baseline's envelope (min to max per interval), its
+    tolerance band and this run; below, how far the run leaves the envelope, against
+    the tolerance (the check also allows the time tube of [expect.tolerance])."""
     n = len(changed)
     fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False)
-    for row, (key, (starts, lo, hi, t, v)) in enumerate(changed.items()):
+    for row, (key, (starts, lo, hi, t, v, tol)) in enumerate(changed.items()):
         a, d = axes[row]
-        a.fill_between(starts, lo, hi, step="post", alpha=0.35, lw=0, label="baseline (min-max)")
+        a.fill_between(starts, lo - tol, hi + tol, step="post", alpha=0.15, lw=0, color="tab:blue",
+                       label=f"tolerance +- {tol:g}")
+        a.fill_between(starts, lo, hi, step="post", alpha=0.35, lw=0, color="tab:blue", label="baseline (min-max)")
         a.plot(t, v, lw=0.8, c="tab:orange", label="this run")
         a.set(ylabel=key, title=f"{name}: {key}")
         a.legend(fontsize=7)
         idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, starts.size - 1)
         d.plot(t, np.maximum(v - hi[idx], 0) + np.minimum(v - lo[idx], 0), lw=0.9, c="tab:red")
         d.axhline(0, c="gray", lw=0.5)
-        d.set(ylabel=f"outside, {key}", title="this run beyond the baseline's envelope")
+        for y in (tol, -tol):
+            d.axhline(y, c="tab:blue", lw=0.8, ls="--")
+        d.set(ylabel=f"outside, {key}", title=f"this run beyond the baseline's envelope (tolerance +- {tol:g})")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.tight_layout()

@@ -225,7 +225,7 @@ class Regression:
                 res.verdicts.append(Verdict("baseline", "fail", "the run fails its own criteria: no baseline "
                                             "written (fix the scenario or its [expect] first)"))
             else:
-                baseline.write(bpath, baseline.make(summary, signals, bus))
+                baseline.write(bpath, baseline.make(summary, signals, bus, baseline.inputs(sc)))
                 res.baseline_written = bpath
                 res.verdicts.append(Verdict("baseline", "pass", f"written to {bpath}"))
         elif bpath.is_file():
@@ -240,6 +240,11 @@ class Regression:
                                             f"on {base['bus']}, not {sc.name!r} on {baseline.bus_class(bus)}: "
                                             "rewrite it with --update-baseline"))
             else:
+                edited = baseline.changed_inputs(base, baseline.inputs(sc))
+                if edited:
+                    res.verdicts.append(Verdict("baseline.inputs", "fail", "the scenario changed since its baseline "
+                                                f"({'; '.join(edited)}): if intended, rewrite the baseline with "
+                                                "--update-baseline"))
                 verdicts, changed = baseline.compare(base, summary, signals, e)
                 res.verdicts += verdicts
                 if changed:
