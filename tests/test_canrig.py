@@ -134,9 +134,12 @@ class _Port:
         return True
 
 
-def test_frames_after_the_auxcmd_are_logged_under_the_step_that_sent_them(tmp_path):
-    """VCU_Status follows VCU_AuxCmd; when it came in the same batch it was held for the
-    next step's replies and logged one step late (10 ms off in frames.blf/.log)."""
+@pytest.mark.parametrize("status_first", [False, True])
+def test_frames_after_the_auxcmd_are_logged_under_the_step_that_sent_them(tmp_path, status_first):
+    """VCU_Status followed VCU_AuxCmd; when it came in the same batch it was held for the
+    next step's replies and logged one step late (10 ms off in frames.blf/.log). In
+    lockstep the controller now sends VCU_AuxCmd last (status_first): Status still
+    reaches the nodes one step later, as on the simulated bus."""
     from pyhil.can.busstats import BusStats
     from pyhil.can.dbc import AUXCMD_ID, PTCMD_ID, STATUS_ID
     from pyhil.can.transport import CanTransport
@@ -149,10 +152,12 @@ def test_frames_after_the_auxcmd_are_logged_under_the_step_that_sent_them(tmp_pa
             self.rows += [(t_ns, f[0], rx) for f in frames]
 
     t = CanTransport.__new__(CanTransport)
-    t.inject, t.down, t._held, t._step, t.replies_seen = None, False, [], 0, 0
+    t.inject, t.down, t._held, t._status, t._step, t.replies_seen = None, False, [], [], 0, 0
     t.reply_timeout_s, t.proc, t.node = 10.0, None, None
     t.stats, t.log = BusStats(500_000, {}), Log()
     step0 = [(PTCMD_ID, bytes(8), False), (AUXCMD_ID, bytes(8), False), (STATUS_ID, bytes(8), False)]
+    if status_first:
+        step0 = [step0[0], step0[2], step0[1]]
     step1 = [(PTCMD_ID, bytes(8), False), (AUXCMD_ID, bytes(8), False)]
     t.port = _Port([step0, step1])
     assert [f for f, _ in t.exchange(0, [])] == [PTCMD_ID, AUXCMD_ID]

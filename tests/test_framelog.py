@@ -45,13 +45,13 @@ def expected(data: list[tuple[float, list, bool]]) -> list[tuple]:
             fid, payload = f[0], f[1]
             error = len(f) > 2 and f[2]
             rows.append((round(T0 + t, 6), fid & 0x1FFFFFFF, bool(fid & EFF), bool(fid & RTR), error,
-                         rx, b"" if fid & RTR else payload))
+                         rx, b"" if fid & RTR else payload, len(payload)))
     return rows
 
 
 def read(msgs) -> list[tuple]:
     return [(round(m.timestamp, 6), m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.is_error_frame,
-             m.is_rx, b"" if m.is_remote_frame else bytes(m.data)) for m in msgs]
+             m.is_rx, b"" if m.is_remote_frame else bytes(m.data), m.dlc) for m in msgs]
 
 
 @pytest.mark.parametrize("n_steps", [1, 50, 4000])  # 4000 steps: several chunks and containers
@@ -70,13 +70,14 @@ def test_both_logs_read_back_frame_for_frame(tmp_path, n_steps):
     # BLF error frames keep their identifier; their direction is not recorded.
     assert [b[:5] + ((b[5],) if not b[4] else ()) + b[6:] for b in blf] == \
            [w[:5] + ((w[5],) if not w[4] else ()) + w[6:] for w in want]
+    assert n_steps < 50 or any(w[3] and w[7] for w in want), "remote frames with a length read back"
     text = read(can.LogReader(str(tmp_path / "frames.log")))
     assert len(text) == len(want)
     for x, w in zip(text, want, strict=True):
         if w[4]:
             # candump's error frame: the error class with CAN_ERR_FLAG as a 29-bit
             # identifier, no direction (python-can's reader calls only bus errors errors).
-            assert (x[0], x[1], x[2], x[6]) == (w[0], w[1], True, w[6])
+            assert (x[0], x[1], x[2], x[6], x[7]) == (w[0], w[1], True, w[6], w[7])
         else:
             assert x == w
 
@@ -105,3 +106,27 @@ def test_a_failed_write_is_reported(tmp_path):
     log.text = Full(log.text)
     with pytest.raises(FrameLogError, match="No space left"):
         log.close()
+
+
+def test_a_write_failing_mid_run_stops_the_logs_and_is_reported_at_close(tmp_path):
+    """A full disk while the run goes on: the run is not stopped by it, close() says so."""
+    log = FrameLog(tmp_path, "vcan0", T0)
+
+    def full(_data):
+        raise OSError(28, "No space left on device")
+
+    log.blf.write = full  # type: ignore[method-assign]
+    for k in range(3000):  # past one chunk: a write happens inside add()
+        log.add(k * 10_000_000, [(0x100, bytes(8)), (0x101, bytes(8))], False)
+    with pytest.raises(FrameLogError, match="No space left"):
+        log.close()
+    assert log.blf.closed and log.text.closed
+
+
+def test_a_payload_longer_than_classic_cans_is_cut_to_8_bytes(tmp_path):
+    log = FrameLog(tmp_path, "vcan0", T0)
+    log.add(0, [(0x100, bytes(range(12)))], False)
+    log.close()
+    for path in ("frames.blf", "frames.log"):
+        (m,) = list(can.LogReader(str(tmp_path / path)))
+        assert bytes(m.data) == bytes(range(8)) and m.dlc == 8, path

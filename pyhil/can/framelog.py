@@ -15,6 +15,7 @@ holds it) plus the simulated time; direction as the rig sees it (its own frames 
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import struct
 import zlib
@@ -67,31 +68,43 @@ class FrameLog:
         self._raw = bytearray()  # uncompressed objects not yet in a container
         self._uncompressed = _FILE_HEADER_SIZE
         self._last_ns = 0
+        self._error: OSError | None = None  # a failed write: the run goes on, close() reports it
         self.blf = self.paths[0].open("wb")
-        self.text = self.paths[1].open("w", encoding="ascii")
-        self._header(0)
+        try:
+            self.text = self.paths[1].open("w", encoding="ascii")
+            self._header(0)
+        except BaseException:
+            self.blf.close()
+            raise
 
     def add(self, t_ns: int, frames: list, rx: bool) -> None:
         """A batch of frames at simulated time `t_ns` (ns): (identifier, payload) or
         (identifier, payload, is_error) tuples; identifiers with the EFF flag are
         extended, error frames carry their error class."""
-        if frames:
+        if frames and self._error is None:
             self._pending.append((t_ns, rx, frames))
             self._pending_frames += len(frames)
             if self._pending_frames >= _CHUNK_FRAMES:
-                self._write_pending()
+                try:
+                    self._write_pending()
+                except OSError as exc:  # a full disk: the logs stop, the run goes on
+                    self._error = exc
 
     def close(self) -> None:
         """Write what is left and the final header; FrameLogError if that fails."""
         try:
-            self._write_pending()
-            self._container(final=True)
-            self._header(self.blf.tell())
+            if self._error is None:
+                self._write_pending()
+                self._container(final=True)
+                self._header(self.blf.tell())
         except OSError as exc:
-            raise FrameLogError(f"writing the frame logs in {self.paths[0].parent} failed: {exc}") from None
+            self._error = exc
         finally:
-            self.blf.close()
-            self.text.close()
+            for f in (self.blf, self.text):
+                with contextlib.suppress(OSError):
+                    f.close()
+        if self._error is not None:
+            raise FrameLogError(f"writing the frame logs in {self.paths[0].parent} failed: {self._error}")
 
     def _write_pending(self) -> None:
         batches, self._pending, self._pending_frames = self._pending, [], 0
@@ -110,7 +123,7 @@ class FrameLog:
     def _objects(self, rows: list[tuple]) -> None:
         if len(rows) == 1 and rows[0][4]:
             ns, _, fid, data, _ = rows[0]
-            body = _ERROR_EXT.pack(1, 0, 0, 0, 0, len(data), 0, fid & 0x1FFFFFFF, 0, data.ljust(8, b"\0"))
+            body = _ERROR_EXT.pack(1, 0, 0, 0, 0, min(len(data), 8), 0, fid & 0x1FFFFFFF, 0, data[:8].ljust(8, b"\0"))
             size = _HEADER_BYTES + len(body)
             self._raw += _OBJ_BASE.pack(b"LOBJ", _HEADER_BYTES, 1, size, _CAN_ERROR_EXT)
             self._raw += struct.pack("<LHHQ", _TIME_ONE_NANS, 0, 0, ns) + body
@@ -122,9 +135,9 @@ class FrameLog:
             a["ns"] = ns
             ids = np.array(fid, dtype=np.uint32)
             a["flags"] = np.where(np.array(rx, dtype=bool), 0, _DIR_TX) | np.where(ids & _RTR, _REMOTE, 0)
-            a["dlc"] = [len(d) for d in data]
+            a["dlc"] = [min(len(d), 8) for d in data]  # classic CAN: 8 bytes at most
             a["ident"] = ids & (_EXT | 0x1FFFFFFF)  # BLF's extended flag is the same bit 31
-            a["data"] = np.frombuffer(b"".join(d.ljust(8, b"\0") for d in data), dtype="V8")
+            a["data"] = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for d in data), dtype="V8")
             self._raw += a.tobytes()
         if len(self._raw) >= _CONTAINER_BYTES:
             self._container(final=False)
@@ -158,10 +171,10 @@ class FrameLog:
             if ns != stamp_ns:  # a batch shares its time
                 stamp_ns, stamp = ns, f"({t0 + ns / 1e9:.6f}) {channel} "
             if error:
-                lines.append(f"{stamp}{_ERR | (fid & 0x1FFFFFFF):08X}#{data.hex().upper()}\n")
+                lines.append(f"{stamp}{_ERR | (fid & 0x1FFFFFFF):08X}#{data[:8].hex().upper()}\n")
             else:
                 ident = f"{fid & 0x1FFFFFFF:08X}" if fid & _EXT else f"{fid & 0x7FF:03X}"
-                payload = "R" if fid & _RTR else data.hex().upper()
+                payload = f"R{min(len(data), 8) or ''}" if fid & _RTR else data[:8].hex().upper()  # can-utils: 123#R4
                 lines.append(f"{stamp}{ident}#{payload} {'R' if rx else 'T'}\n")
         self.text.write("".join(lines))
 

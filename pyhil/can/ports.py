@@ -34,6 +34,7 @@ _ERR_MASK = 0x1FFFFFFF
 _MSG_DONTWAIT = 0x40
 _CAN_RAW_ERR_FILTER = 2  # linux/can/raw.h; the socket module does not export it
 _SLOTS = 64  # frames per system call
+_RCVBUF_BYTES = 4 << 20
 
 
 class _Iovec(ctypes.Structure):
@@ -92,6 +93,9 @@ class RawSocketCan:
         self.wake: socket.socket | None = None
         try:
             self.sock.setsockopt(socket.SOL_CAN_RAW, _CAN_RAW_ERR_FILTER, struct.pack("=I", _ERR_MASK))
+            # Room for a busy bus while the rig sleeps on the wake socket (the kernel caps
+            # it at net.core.rmem_max; the default holds a few hundred frames).
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _RCVBUF_BYTES)
             self.sock.bind((channel,))
             if wake_ids:
                 self.wake = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
@@ -105,7 +109,7 @@ class RawSocketCan:
             raise
         self.fd = self.sock.fileno()
         self._mmsg = _libc_mmsg()
-        self._tx, self._rx = _Slots(), _Slots()
+        self._tx, self._rx, self._wake_slots = _Slots(), _Slots(), _Slots()
 
     @property
     def has_wake(self) -> bool:
@@ -119,10 +123,15 @@ class RawSocketCan:
         ready, _, _ = select.select([self.wake], [], [], timeout)
         if not ready:
             return False
-        # One frame a step comes; one more (a restarted controller's) only wakes the next
-        # wait early, which then reads the frame socket as without a wake socket.
-        with contextlib.suppress(BlockingIOError):
-            self.wake.recv(_CAN_FRAME.size)
+        # All that came (one a step; more from a restarted controller, or a stopped one's
+        # safe AuxCmd): one left behind would wake every later wait a step early.
+        if self._mmsg is not None:
+            while self._mmsg[1](self.wake.fileno(), self._wake_slots.msgs, _SLOTS, _MSG_DONTWAIT, None) == _SLOTS:
+                pass
+        else:
+            with contextlib.suppress(BlockingIOError):
+                while True:
+                    self.wake.recv(_CAN_FRAME.size)
         return True
 
     def send_many(self, frames: Sequence[tuple[int, bytes]]) -> None:

@@ -37,7 +37,7 @@ from pathlib import Path
 import can
 
 from pyhil.can.busstats import BusStats
-from pyhil.can.dbc import AUXCMD_ID, SYNC_ID, VCU_IDS, load_dbc
+from pyhil.can.dbc import AUXCMD_ID, STATUS_ID, SYNC_ID, VCU_IDS, load_dbc
 from pyhil.can.framelog import FrameLog, FrameLogError
 from pyhil.can.ports import PythonCanPort, RawSocketCan
 from pyhil.controller import Vcu
@@ -98,12 +98,14 @@ def start_controller(iface: str, clock: str, timeout_s: float = REPLY_TIMEOUT_S)
 
 
 def _yield_to_rig(pid: int) -> None:
-    """In lockstep the controller runs only while the rig waits for it; at the lowest
+    """In lockstep the controller runs only while the rig waits for it; at a lower
     priority it does not preempt the rig at each frame the rig sends (woken by the
     first, it would read them one by one: under emulation that cost a quarter of the
-    lockstep's time). Results do not depend on it; a refusal changes only the speed."""
+    lockstep's time). Nice 10, not 19: against other busy processes of the machine it
+    still gets a tenth of a core, not 1.5 %. Results do not depend on it; a refusal
+    changes only the speed."""
     with contextlib.suppress(OSError):
-        os.setpriority(os.PRIO_PROCESS, pid, 19)
+        os.setpriority(os.PRIO_PROCESS, pid, min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10))
 
 
 def interface_names() -> list[str]:
@@ -195,6 +197,7 @@ class CanTransport:
         self.log: FrameLog | None = None
         self.log_paths: list[Path] = []
         self._held: list = []  # frames that came after this step's VCU_AuxCmd: the next step's
+        self._status: list = []  # this step's VCU_Status: the nodes read it with the next step's replies
         self._step = 0
         self.replies_seen = 0
         try:
@@ -295,6 +298,8 @@ class CanTransport:
         if self.down:
             self._take(step, self._receive(0.0), replies)
             return []
+        replies += self._status
+        self._status = []
         held, self._held = self._held, []
         if self._take(step, held, replies, note=False):
             self.replies_seen += len(replies)
@@ -336,13 +341,17 @@ class CanTransport:
     def _take(self, step: int, frames: list, replies: list[tuple[int, bytes]], note: bool = True) -> bool:
         """File received frames under `step` (logs and statistics; `note` False: held
         frames, filed when they came), the controller's in `replies` up to its
-        VCU_AuxCmd; True once that came. What followed it is held for the next step's
-        replies, so VCU_Status always reaches the nodes one step later however the
-        frames batch, but it is logged under the step in which the controller sent it."""
+        VCU_AuxCmd; True once that came. VCU_Status reaches the nodes one step later, as
+        on the simulated bus, however the frames batch and in whichever order they come
+        (in lockstep the controller sends VCU_AuxCmd last, so that a step's frames are
+        all on the bus when the rig goes on); it is logged under the step that sent it."""
         if note:
             self._note(step, 1, frames, rx=True)
         for i, (fid, data, error) in enumerate(frames):
             if not error and fid in VCU_IDS:
+                if fid == STATUS_ID and note and not self.down:
+                    self._status.append((fid, data))
+                    continue
                 replies.append((fid, data))
                 if fid == AUXCMD_ID and not self.down:
                     self._held = list(frames[i + 1:])

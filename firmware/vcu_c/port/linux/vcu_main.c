@@ -123,9 +123,30 @@ static void send_stop_commands(void)
                 buf);
 }
 
+/* The frames of one task, in the core's order; in lockstep VCU_AuxCmd goes last: the
+ * rig takes it as the end of the step's replies, and a frame sent after it (VCU_Status)
+ * could reach the bus only after the rig's next RIG_Sync when the scheduler runs the
+ * rig first. */
+static void send_task_frames(int lockstep)
+{
+    vcu_frame_t out[VCU_TX_QUEUE_LEN];
+    uint32_t n = 0u;
+    while ((n < VCU_TX_QUEUE_LEN) && (vcu_tx_pop(&vcu, &out[n]) == 1)) {
+        n++;
+    }
+    for (uint32_t pass = 0u; pass < 2u; pass++) { /* pass 1: the AuxCmd held back in lockstep */
+        for (uint32_t i = 0u; i < n; i++) {
+            const uint32_t late = ((lockstep != 0) && (out[i].id == (uint16_t)PHSB_VCU_AUXCMD_ID)) ? 1u : 0u;
+            if (late == pass) {
+                (void)hal_can_send(&out[i]); /* failures counted by the HAL */
+            }
+        }
+    }
+}
+
 /* The port's loop of port/vcu_hal.h. Returns 0 when stopped by a signal, EXIT_SOCKET
  * when the interface went away. */
-static int run(loop_stats_t *ls)
+static int run(loop_stats_t *ls, int lockstep)
 {
     vcu_frame_t f;
     while (stop_signal == 0) {
@@ -149,9 +170,7 @@ static int run(loop_stats_t *ls)
             ls->rx_deferred++;
         }
         (void)vcu_task_10ms(&vcu); /* initialised: cannot fail */
-        while (vcu_tx_pop(&vcu, &f) == 1) {
-            (void)hal_can_send(&f); /* failures counted by the HAL */
-        }
+        send_task_frames(lockstep);
         ls->steps++;
         if (hal_linux_fatal() != 0) {
             return EXIT_SOCKET;
@@ -244,7 +263,7 @@ int main(int argc, char **argv)
                 (rt_prio > 0) ? ", SCHED_FIFO 80" : ((lockstep == 0) ? ", ordinary scheduling" : ""));
     }
     loop_stats_t ls = {0u, 0u};
-    const int code = run(&ls);
+    const int code = run(&ls, lockstep);
     if (code != 0) {
         fprintf(stderr, "vcu: stopped after %lu steps: interface %s gone, no stop command could be sent\n",
                 ls.steps, iface);
