@@ -97,9 +97,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_mdf(args.out / "trace.csv", args.out / "trace.mf4", f"pyhil run {sc.name} on {bus}", started)
         written += ", trace.mf4"
     report = None if args.no_report else write_report(args.out)
-    print(f"{s['distance_km']:.2f} km, {s['fuel_L_per_100km']} L/100 km, {s['elec_kWh_per_100km']} kWh/100 km, "
+    def per_100km(v) -> str:  # None: no distance driven
+        return "-" if v is None else f"{v}"
+
+    n_sw = len(s["mode_switches"])
+    print(f"{s['distance_km']:.2f} km, {per_100km(s['fuel_L_per_100km'])} L/100 km, "
+          f"{per_100km(s['elec_kWh_per_100km'])} kWh/100 km, "
           f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
-          f"{len(s['mode_switches'])} energy-mode switches, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
+          f"{n_sw} energy-mode switch{'' if n_sw == 1 else 'es'}, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
     print(f"wrote {args.out}/{written}" + (f", {report}" if report else ""))
     return 0 if s["complete"] else 130
 
@@ -141,7 +146,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
     out = args.out or Path("results/regress") / (args.suite.stem if args.suite.is_file() else args.suite.name)
     reg = Regression(args.suite, out, bus=args.bus, update_baseline=args.update_baseline, workers=args.workers,
                      scheduler=args.scheduler)
-    print(f"regress: {len(reg.scenarios)} scenarios of {args.suite}"
+    print(f"regress: {len(reg.scenarios)} scenario{'' if len(reg.scenarios) == 1 else 's'} of {args.suite}"
           f"{' on ' + args.bus if args.bus else ''}, output in {out}", flush=True)
 
     def done(r: dict) -> None:
@@ -253,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("paths", type=Path, nargs="*", default=[Path("scenarios/faults")],
                    help="scenario files or directories (default scenarios/faults)")
     f.add_argument("--bus", help="sim (default: the scenario's), or a python-can INTERFACE:CHANNEL")
-    f.add_argument("--out", type=output_dir, default=Path("results/faults"),
+    f.add_argument("--out", type=output_dir, default="results/faults",
                    help="where each scenario's outputs go, one directory each (default results/faults)")
     f.add_argument("--verbose", action="store_true", help="every check, also of passing scenarios")
     f.set_defaults(func=cmd_faults)

@@ -53,6 +53,17 @@ def test_a_bug_keeps_its_traceback(tmp_path, monkeypatch, exc):
         cli.main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")])
 
 
+def test_a_library_that_is_not_one_is_a_user_error(tmp_path, monkeypatch):
+    """PYHIL_LIBVCU pointing at the static archive ended in ctypes' OSError traceback."""
+    from pyhil.controller.binding import BindingError, load_library
+
+    fake = tmp_path / "libvcu_core.a"
+    fake.write_bytes(b"!<arch>\n")
+    monkeypatch.setenv("PYHIL_LIBVCU", str(fake))
+    with pytest.raises(BindingError, match=r"libvcu_core\.a \(from \$PYHIL_LIBVCU\): not a loadable controller"):
+        load_library()
+
+
 def test_an_unhandled_ctrl_c_is_exit_130_without_a_traceback(tmp_path, capsys, monkeypatch):
     """A second Ctrl-C while a parallel run's cluster shuts down came out of Dask as a
     traceback."""

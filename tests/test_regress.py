@@ -241,7 +241,7 @@ def test_a_behaviour_change_fails_against_the_baseline(suite, tmp_path):
     cases = junit_cases(out / "junit.xml")
     assert cases[("a", "baseline.tm_trq_Nm")] == "failure"
     assert cases[("a", "baseline.inputs")] == "failure", "the scenario itself was edited"
-    assert "(mass_kg: 13100.0 -> 18300.0)" in (out / "regress.md").read_text(), "5200 kg more payload"
+    assert "(payload_kg: 2800.0 -> 8000.0)" in (out / "regress.md").read_text(), "the field the user edited"
     assert (out / "a" / "baseline_diff.png").is_file()
     assert "Change against the baseline" in (out / "regress.md").read_text()
 
@@ -544,3 +544,17 @@ def test_the_missing_baseline_hint_keeps_the_bus(suite, tmp_path):
     root = ET.parse(out / "junit.xml").getroot()
     msg = next(c.find("failure").get("message") for c in root.iter("testcase") if c.get("name") == "baseline")
     assert "--bus ideal --update-baseline" in msg
+
+
+def test_an_output_folder_holding_a_users_files_is_not_emptied(suite, tmp_path, capsys):
+    """`--out .` in a checkout with a scenario named docs deleted the docs."""
+    (suite / "docs.toml").write_text(scenario("docs"))
+    out = tmp_path / "out"
+    (out / "docs").mkdir(parents=True)
+    (out / "docs" / "thesis.tex").write_text("two years of work")
+    assert run(suite, out) == 2
+    assert (out / "docs" / "thesis.tex").read_text() == "two years of work"
+    assert "thesis.tex" in capsys.readouterr().err
+    (out / "docs" / "thesis.tex").unlink()
+    assert run(suite, out) == 0, "an empty folder, or one of an earlier run, is taken"
+    assert run(suite, out) == 0

@@ -85,6 +85,20 @@ def test_bad_rows_are_named_by_their_line_in_the_file(tmp_path, rows, needle):
         load_cycle(csv)
 
 
+def test_spaces_after_commas_empty_cells_and_folders(tmp_path):
+    csv = tmp_path / "c.csv"
+    csv.write_text("time_s, speed_kmh\n0, 0\n1, 5\n")
+    assert list(load_cycle(csv).speed_kmh) == [0.0, 5.0], "a space after each comma reads as meant"
+    csv.write_text("time_s,speed_kmh\n0,0\n1,\n")
+    with pytest.raises(DataFileError, match=":3: column 'speed_kmh': empty cell"):
+        load_cycle(csv)
+    (tmp_path / "d.csv").mkdir()
+    with pytest.raises(DataFileError, match="a folder, not a CSV file"):
+        load_cycle(tmp_path / "d.csv")
+    with pytest.raises(ScenarioError, match="a folder, not a scenario file"):
+        load_scenario(tmp_path)
+
+
 def test_a_semicolon_csv_gets_a_hint(tmp_path):
     csv = tmp_path / "c.csv"
     csv.write_text("time_s;speed_kmh\n0;0\n1;5\n")

@@ -252,10 +252,14 @@ def load_library(path: Path | str | None = None) -> C.CDLL:
     """The controller library: `path`, else found as pyhil.resources documents
     ($PYHIL_LIBVCU, else build/host/libvcu.so of the checkout)."""
     lib_path = Path(path) if path else resources.library_path()
+    via = f" (from ${resources.LIB_ENV})" if not path and os.environ.get(resources.LIB_ENV) else ""
     if not lib_path.is_file():
-        via = f" (from ${resources.LIB_ENV})" if not path and os.environ.get(resources.LIB_ENV) else ""
         raise BindingError(f"{lib_path}{via}: controller library not built; run `make build`")
-    lib = C.CDLL(str(lib_path))
+    try:
+        lib = C.CDLL(str(lib_path))
+    except OSError as exc:  # not a shared library (a static archive, another architecture)
+        raise BindingError(f"{lib_path}{via}: not a loadable controller library ({exc}); "
+                           "give the libvcu.so that `make build` builds") from None
     for fn in ("vcu_sizeof_ctx", "vcu_sizeof_inputs", "vcu_sizeof_outputs", "vcu_sizeof_calib"):
         getattr(lib, fn).restype = C.c_uint32
         getattr(lib, fn).argtypes = []

@@ -39,11 +39,14 @@ def read_csv_columns(
     """Read named numeric columns; empty cells in `optional` columns become NaN. The
     key LINE holds each row's line number in the file (blank lines are skipped, so a
     row's index is not its line), for messages about a row."""
+    if path.is_dir():
+        raise DataFileError(f"{path}: a folder, not a CSV file")
     if not path.is_file():
         raise DataFileError(f"{path}: file not found")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:  # a BOM (spreadsheet exports) is skipped
-            reader = csv.DictReader(fh)
+            # skipinitialspace: "time_s, speed_kmh" (a space after each comma) reads as meant
+            reader = csv.DictReader(fh, skipinitialspace=True)
             header = reader.fieldnames or []
             missing = [c for c in columns + optional if c not in header]
             if missing:
@@ -66,6 +69,8 @@ def read_csv_columns(
                     if text == "" and c in optional:
                         out[c].append(math.nan)
                         continue
+                    if text == "":
+                        raise DataFileError(f"{path}:{line}: column {c!r}: empty cell")
                     try:
                         value = float(text)
                     except ValueError:

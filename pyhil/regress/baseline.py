@@ -63,20 +63,32 @@ def envelope(trace: Mapping[str, np.ndarray]) -> dict[str, Any]:
 
 
 def inputs(sc: Scenario) -> dict[str, Any]:
-    """What the scenario feeds the run, as a baseline records it: readable fields, and
-    fingerprints of the cycle's samples and of the faults (a CSV edited in place)."""
+    """What the scenario feeds the run, as a baseline records it: readable fields, a
+    fingerprint of the cycle's samples (a CSV edited in place) and the faults."""
     cyc = np.stack([np.round(sc.cycle.time_s, 6), np.round(sc.cycle.speed_kmh, 6)])
     return {
         "cycle": sc.cycle.name,
         "cycle_s": round(float(sc.cycle.duration_s), 3),
         "cycle_sha256": hashlib.sha256(np.ascontiguousarray(cyc, dtype="<f8").tobytes()).hexdigest()[:16],
-        "mass_kg": round(float(sc.mass_kg), 3),
+        "payload_kg": sc.payload_kg,
         "grade_pct": sc.grade_pct,
         "soc_initial_pct": sc.soc_initial_pct,
         "capacity_Ah": sc.capacity_Ah,
         "driver_releases": [list(r) for r in sc.driver_releases],
-        "faults_sha256": hashlib.sha256(repr(sc.faults).encode()).hexdigest()[:16] if sc.faults else None,
+        "faults": [_fault(f) for f in sc.faults],
     }
+
+
+def _fault(f: Any) -> str:
+    """A fault as the run injects it (not its pass criteria, which are not inputs);
+    numbers as floats, so 40 and 40.0 read the same."""
+    def num(v: Any) -> Any:
+        return f"{float(v):g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+    params = ", ".join(f"{k}={num(v)}" for k, v in sorted(f.params.items()))
+    ids = ",".join(f"0x{i:X}" for i in f.frame_ids)
+    end = "end" if f.duration_s is None else f"{float(f.duration_s):g} s"
+    return f"{f.kind} on {f.target} [{ids}] at {float(f.start_s):g} s for {end}" + (f" ({params})" if params else "")
 
 
 def changed_inputs(base: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:

@@ -39,7 +39,7 @@ def plot_baseline_diff(path: Path, name: str, changed: Changed) -> Path:
         d.axhline(0, c="gray", lw=0.5)
         for y in (tol, -tol):
             d.axhline(y, c="tab:blue", lw=0.8, ls="--")
-        d.set(ylabel=f"outside, {key}", title=f"this run beyond the baseline's envelope (tolerance +- {tol:g})")
+        d.set(ylabel=f"outside, {key}", title=f"beyond the envelope (tolerance +- {tol:g})")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.tight_layout()

@@ -23,6 +23,7 @@ import numpy as np
 
 from pyhil.parallel import run_jobs
 from pyhil.rig.expect import SIGNAL_TOL, Expect, Verdict, judge
+from pyhil.rig.runner import REPORT_FILES, RUN_FILES
 from pyhil.rig.scenario import BUS_MODES, Scenario, ScenarioError, load_scenario
 from pyhil.rig.trace import read_trace
 
@@ -32,6 +33,25 @@ from .report import html_report, markdown, plot_baseline_diff
 from .results import ScenarioResult
 
 REPORT_NAMES = ("junit.xml", "regress.md", "regress.html")
+RUN_OUTPUT = {*RUN_FILES, *REPORT_FILES, "baseline_diff.png"}  # what a scenario's folder may hold
+
+
+def _foreign(d: Path) -> list[str]:
+    """Entries of a scenario's output folder that no run wrote (its bit-exactness run's
+    folder, bit_exact_BUS, is a run's too)."""
+    if not d.is_dir():
+        return []
+    out = []
+    for p in sorted(d.iterdir()):
+        if p.is_dir() and p.name.startswith("bit_exact_"):
+            out += [f"{p.name}/{x}" for x in _foreign_files(p)]
+        elif p.name not in RUN_OUTPUT or not p.is_file():
+            out.append(p.name)
+    return out
+
+
+def _foreign_files(d: Path) -> list[str]:
+    return [p.name for p in sorted(d.iterdir()) if p.name not in RUN_OUTPUT or not p.is_file()]
 
 
 @dataclass(frozen=True)
@@ -160,6 +180,20 @@ class Regression:
         names = {sc.name for sc in self.scenarios}
         return sorted(p for p in d.glob("*.json") if p.name.rsplit(".", 2)[0] not in names)
 
+    def _check_out(self) -> None:
+        """Each scenario's output folder is emptied before its run: refuse one that holds
+        anything a run did not write (`--out .` in a checkout with a scenario named docs)."""
+        for sc in self.scenarios:
+            d = self.out / sc.name
+            if d.exists() and not d.is_dir():
+                raise ScenarioError(f"{d} is a file: the output of scenario {sc.name} goes there; "
+                                    "give another --out")
+            foreign = _foreign(d)
+            if foreign:
+                raise ScenarioError(f"{d} holds files that no run wrote ({', '.join(foreign[:3])}"
+                                    f"{', ...' if len(foreign) > 3 else ''}), and the folder is emptied for "
+                                    f"scenario {sc.name}'s run: give another --out, or move them")
+
     def _clean(self) -> None:
         """No file of an earlier run may be taken for this one's: not a scenario's files,
         not the reports (a stale passing junit.xml would be published for a failed run).
@@ -170,6 +204,7 @@ class Regression:
             shutil.rmtree(self.out / sc.name, ignore_errors=True)
 
     def run(self, on_done=None) -> list[ScenarioResult]:
+        self._check_out()
         jobs = self.jobs()
         in_process = [j for j in jobs if j.bus in BUS_MODES]
         on_can = [j for j in jobs if j.bus not in BUS_MODES]

@@ -53,7 +53,7 @@ def safety_line(summary: dict) -> str:
 
 def markdown(summary: dict) -> list[str]:
     """report.md's sections on faults and the safety monitor."""
-    out = ["## Safety monitor (R1-R5, pyhil/safety_monitor.py)", "", safety_line(summary) + ".", ""]
+    out = ["## Safety monitor (R1-R7, pyhil/rig/safety_monitor.py)", "", safety_line(summary) + ".", ""]
     first = summary.get("safety_first_violations", [])
     if first:
         out += ["First violations:", ""] + [f"- {x}" for x in first] + [""]

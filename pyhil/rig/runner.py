@@ -51,6 +51,7 @@ from pyhil.rig.scenario import BUS_MODES, Scenario
 from pyhil.rig.trace import TraceWriter
 
 DT_S = 0.01
+KEY_ON_STEPS = 10  # the driver's pedal stays released for the first 0.1 s (see run)
 COAST_EXTRA_STEPS = 3  # after a controller death: the command timeout, then this many steps
 # Every file a run or its report may write (pyhil.report.run writes the report's).
 RUN_FILES = ("summary.json", "trace.csv", "trace.mf4", "bus_stats.json", "frames.blf", "frames.log")
@@ -188,7 +189,10 @@ class Loop:
                     trace.row(stats.trace_row(t, v_ref, modes, acc, flags))
                     if k > coast_to:
                         raise nodes.lost
-                acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S)
+                # Key-on: the driver waits for the controller before pressing the pedal (a
+                # pedal already down at its start is a stuck one to it: no drive torque
+                # until a release, which a PI driver behind from the start never gives).
+                acc = drv.step(v_ref, p.body.v_mps, a_refs[k], DT_S) if k >= KEY_ON_STEPS else 0.0
                 if lift_off and acc > 0.0 and self.sc.accelerator_released(t):
                     acc = 0.0  # a scripted lift-off (scenario [driver])
                 if nodes is None:

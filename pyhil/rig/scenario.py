@@ -127,6 +127,8 @@ def _in_range(path: Path, field: str, v: float, lo: float, hi: float) -> float:
 
 def load_scenario(path: Path | str) -> Scenario:
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: a folder, not a scenario file (`pyhil regress` runs a folder of them)")
     if not path.is_file():
         raise ScenarioError(f"{path}: scenario file not found")
     try:
@@ -146,10 +148,9 @@ def load_scenario(path: Path | str) -> Scenario:
         raise ScenarioError(f"{path}: field 'cycle.{'name' if 'name' in cyc else 'path'}': {exc}") from None
     if "start_s" in cyc:
         cycle = _window_start(path, cycle, cyc["start_s"])
-    elif cycle.speed_kmh[0] > START_MAX_KMH:
-        raise ScenarioError(f"{path}: cycle {cycle.name!r} begins at {cycle.speed_kmh[0]:.1f} km/h; the bus "
-                            f"starts at rest, so a cycle must begin at a stop (<= {START_MAX_KMH:g} km/h): "
-                            "pick one with 'cycle.start_s' or add a standstill row at its start")
+    else:
+        _check_start(path, cycle, f"cycle {cycle.name!r}", "pick one with 'cycle.start_s' or add a standstill "
+                     "row at its start")
     if "duration_s" in cyc:
         cycle = cycle.first(_in_range(path, "cycle.duration_s", cyc["duration_s"], 1.0, cycle.duration_s))
     veh, bat, run = doc.get("vehicle", {}), doc["battery"], doc.get("run", {})
@@ -206,8 +207,13 @@ def _window_start(path: Path, cycle: Cycle, start: float) -> Cycle:
     """The cycle from `start` on; it must begin (nearly) at rest, as the bus does."""
     start = _in_range(path, "cycle.start_s", start, 0.0, float(cycle.time_s[-1]) - 1.0)
     window = cycle.starting_at(start)
-    if window.speed_kmh[0] > START_MAX_KMH:
-        raise ScenarioError(f"{path}: field 'cycle.start_s' = {start:g}: the cycle runs at "
-                            f"{window.speed_kmh[0]:.1f} km/h there; the bus starts at rest, so begin at a stop "
-                            f"(<= {START_MAX_KMH:g} km/h)")
+    _check_start(path, window, f"field 'cycle.start_s' = {start:g}: the cycle there", "pick a stop")
     return window
+
+
+def _check_start(path: Path, cycle: Cycle, what: str, fix: str) -> None:
+    """The bus starts at rest (the rig's driver keeps the pedal released for the first
+    KEY_ON_S, pyhil.rig.runner, and presses it only then)."""
+    if cycle.speed_kmh[0] > START_MAX_KMH:
+        raise ScenarioError(f"{path}: {what} begins at {cycle.speed_kmh[0]:.1f} km/h; the bus starts at rest, so a "
+                            f"cycle must begin at a stop (<= {START_MAX_KMH:g} km/h): {fix}")
