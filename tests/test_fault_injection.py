@@ -79,7 +79,7 @@ def test_bad_fault_tables_name_file_and_field(tmp_path, fault, needle):
 def test_bad_scenario_windows_and_lift_offs(tmp_path):
     p = tmp_path / "w.toml"
     p.write_text('[cycle]\nname = "ccbc"\nstart_s = 40\n[battery]\nsoc_initial_pct = 50\n')
-    with pytest.raises(ScenarioError, match=r"runs at 15\.0 km/h there"):
+    with pytest.raises(ScenarioError, match=r"cycle\.start_s. = 40: the cycle there begins at 15\.0 km/h.*pick a stop"):
         load_scenario(p)
     p.write_text(BASE + '[driver]\nrelease_at_s = ["soon"]\n')
     with pytest.raises(ScenarioError, match=r"driver\.release_at_s"):
