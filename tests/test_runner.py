@@ -182,3 +182,17 @@ def test_range_errors_are_in_the_summary(tmp_path, lib):
     assert "range (sent saturated)" in write_report(tmp_path).read_text()
     ideal = Loop(short(2.0), "ideal", lib=lib).run(tmp_path / "i").summary
     assert ideal["range_errors"] is None, "no frames on the ideal bus"
+
+
+@pytest.mark.parametrize("bus", ["ideal", "sim"])
+def test_a_cycle_that_moves_off_at_once_is_driven(tmp_path, lib, bus, monkeypatch):
+    """The controller starts waiting for a released accelerator; a PI driver that pressed
+    from the first step (a cycle rising from t = 0) never gave it, and the bus stood
+    still for the whole run (0 km, exit 0). The driver waits 0.1 s at key-on."""
+    (tmp_path / "c.csv").write_text("time_s,speed_kmh\n" + "".join(f"{t},{min(4 * t, 30)}\n" for t in range(12))
+                                    + "15,30\n20,15\n25,0\n")
+    (tmp_path / "s.toml").write_text('[cycle]\npath = "c.csv"\n[battery]\nsoc_initial_pct = 66\n')
+    sc = load_scenario(tmp_path / "s.toml")
+    s = Loop(sc, bus, lib=lib).run(tmp_path / "out").summary
+    assert s["distance_km"] > 0.04, "the bus drives the ramp"
+    assert s["v_err_max_kmh"] < 10.0, "and follows it (a standing bus is 30 km/h behind)"
