@@ -128,10 +128,6 @@ class BusStats:
             self._flush()
             self._batch = b
 
-    def add(self, slot_t: float, order: int, frame_id: int, data: bytes) -> None:
-        self.new_slot(slot_t)
-        self.rows.append((slot_t, order, frame_id, data))
-
     def add_many(self, slot_t: float, order: int, frames: list) -> None:
         """Frames of one slot and order: (identifier, payload, ...) tuples; the
         identifier's flag bits (SocketCAN's EFF/RTR) are dropped."""

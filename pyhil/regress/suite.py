@@ -39,19 +39,16 @@ RUN_OUTPUT = {*RUN_FILES, *REPORT_FILES, "baseline_diff.png"}  # what a scenario
 def _foreign(d: Path) -> list[str]:
     """Entries of a scenario's output folder that no run wrote (its bit-exactness run's
     folder, bit_exact_BUS, is a run's too)."""
-    if not d.is_dir():
-        return []
-    out = []
-    for p in sorted(d.iterdir()):
+    def ours(p: Path) -> bool:
+        return p.is_file() and p.name in RUN_OUTPUT
+
+    out: list[str] = []
+    for p in sorted(d.iterdir()) if d.is_dir() else ():
         if p.is_dir() and p.name.startswith("bit_exact_"):
-            out += [f"{p.name}/{x}" for x in _foreign_files(p)]
-        elif p.name not in RUN_OUTPUT or not p.is_file():
+            out += [f"{p.name}/{x.name}" for x in sorted(p.iterdir()) if not ours(x)]
+        elif not ours(p):
             out.append(p.name)
     return out
-
-
-def _foreign_files(d: Path) -> list[str]:
-    return [p.name for p in sorted(d.iterdir()) if p.name not in RUN_OUTPUT or not p.is_file()]
 
 
 @dataclass(frozen=True)
