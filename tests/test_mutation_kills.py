@@ -12,9 +12,11 @@ from dataclasses import replace
 
 import pytest
 from conftest import settle
+from test_rules import CASES as RULE_CASES
+from test_rules import inputs_for as rule_inputs
 
 from pyhil.controller import EnergyMode as EM
-from pyhil.controller import Inputs, Vcu
+from pyhil.controller import Fault, Inputs, Vcu
 from pyhil.controller import SeriesSub as SS
 from pyhil.controller import WorkMode as WM
 
@@ -285,6 +287,64 @@ def test_cs_charge_torque_is_the_charge_power(vcu, area):
     t_chg = trq_for_power_Nm(20000 * 100 // 90, n)
     assert area.te_min(n) + 5 < o.td_Nm + t_chg < area.te_max(n) - 5, "the test's premise"
     assert -o.isg_trq_Nm == pytest.approx(t_chg, abs=0.15)
+
+
+# ---------------------------------------------------------------- the strategy keeps the limits itself
+
+# The safety layer is the backstop, not the strategy's limiter: in every rule case of
+# test_rules.py, with each reported limit tight, the strategy's own split is inside the
+# limits, so the layer changes nothing (SAFETY_CLAMP clear, no rule hit) on any step.
+# A strategy that overshoots a limit is hidden by the layer's repair, so only this sees
+# it (vcu_split.c #24: the draw cap computed as a charge cap; #102, #123: the series
+# mode's charge and discharge limits).
+TIGHT_LIMITS = [{}, {"p_dis_max_kW": 30.0}, {"p_dis_max_kW": 8.0}, {"p_chg_max_kW": 20.0},
+                {"p_chg_max_kW": 4.0}, {"tm_trq_mot_max_Nm": 300.0}, {"tm_trq_gen_max_Nm": 200.0},
+                {"isg_trq_gen_max_Nm": 150.0}, {"p_dis_max_kW": 8.0, "p_chg_max_kW": 4.0}]
+
+
+@pytest.mark.parametrize("limits", TIGHT_LIMITS, ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()) or "none")
+@pytest.mark.parametrize("case", RULE_CASES, ids=lambda c: c.name)
+def test_the_strategy_keeps_the_limits_without_the_safety_layer(vcu, area, case, limits):
+    for soc in case.history:
+        settle(vcu, Inputs(soc_pct=soc), 5)
+    inp, _ = rule_inputs(case, area)
+    inp = replace(inp, **limits)
+    settle(vcu, inp, 5)
+    hits = vcu.safety_hits()
+    clamped = [k for k in range(150) if vcu.step(inp).fault_flags & Fault.SAFETY_CLAMP]
+    assert not clamped, f"the safety layer repaired steps {clamped[:5]}: {vcu.safety_hits()} (before {hits})"
+
+
+def series_draw_W(tm_dNm: int, n_rpm: int) -> int:
+    """The motor's electric draw in series mode as section 4.3 defines it (T w / eta,
+    eta 90 %), in the controller's units: whole watts, truncated."""
+    return tm_dNm * n_rpm * 10472 // 1_000_000 * 100 // 90
+
+
+def test_the_apu_limits_are_sharp_thresholds_of_the_motor_draw(vcu, area):
+    """Series at 30.5 % SoC (no charge band): the APU gives the motor's draw between its
+    limits (20 and 45 kW: APU_DIRECT), its lower limit below (APU_CHARGE), its maximum
+    above with the battery adding (APU_PLUS_BATT). Pedal steps of 0.1 % move the draw by
+    about 70 W at 15 km/h, so a sweep of +-400 W puts points on both sides of each limit
+    and right next to it: a limit or a draw off by 1 % is seen (vcu_split.c #6, #77,
+    #78)."""
+    v = 15.0
+    n = round(v * RPM_PER_KMH)
+    ttot = area.tm.max_torque(n)
+    seen = set()
+    for limit_W in (20_000, 45_000):
+        pml0 = round(1000 * limit_W * 0.9 / (n * 3.141592653589793 / 30) / ttot)
+        for pml in range(pml0 - 6, pml0 + 7):
+            cs_at(vcu, 30.5, v)
+            o = enter(vcu, Inputs(soc_pct=30.5, veh_spd_kmh=v, tm_spd_rpm=n, acc_pedal_pct=pml / 10), 40)
+            assert o.work_mode == WM.SERIES
+            p_W = series_draw_W(round(o.tm_trq_Nm * 10), n)
+            if abs(p_W - limit_W) <= 2:
+                continue  # at the limit to the watt: either side is right
+            expected = (SS.APU_CHARGE if p_W < 20_000 else SS.APU_PLUS_BATT if p_W > 45_000 else SS.APU_DIRECT)
+            assert o.series_sub == expected, f"draw {p_W} W"
+            seen.add((limit_W, p_W > limit_W))
+    assert len(seen) == 4, "the sweep did not reach both sides of both limits"
 
 
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
