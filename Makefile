@@ -7,7 +7,7 @@ HOST := $(BUILD)/host
 CORE := firmware/vcu_c/core
 HYPOTHESIS_PROFILE ?= ci
 
-.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz fuzz-long regress regress-baseline test test-long bench demo paper mutation clean
+.PHONY: help setup gen check-gen build cross mcu-test hil format lint coverage sanitize fuzz fuzz-long prove regress regress-baseline test test-long bench demo paper mutation clean
 
 C_SOURCES = $(shell git ls-files 'firmware/*.c' 'firmware/*.h' | grep -v '/gen/')
 
@@ -107,6 +107,9 @@ fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M execution
 	@FUZZ_OUT=build/fuzz-long FUZZ_RUNS=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  nice -n 19 firmware/fuzz/run.sh
 
+prove: setup ## Frama-C EVA over the core from firmware/prove/eva_main.c: 0 alarms for any calls, any calibration, any frames
+	$(PY) -m pyhil prove
+
 regress: build ## the in-process regression suite (scenarios/regression, sim bus, parallel): JUnit, Markdown, HTML in results/regress
 	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression
 
@@ -114,7 +117,7 @@ regress-baseline: build ## record the baselines of scenarios/regression and of t
 	$(PY) -m pyhil regress scenarios/regression --out results/regress/regression --update-baseline
 	$(PY) -m pyhil regress scenarios/hil --out results/regress/hil --update-baseline
 
-test: build cross mcu-test check-gen lint coverage sanitize regress ## everything: builds, MCU vectors, generated files, lint, pytest (coverage gate, sanitizers), the in-process regression suite, short fuzz, HIL on vcan
+test: build cross mcu-test check-gen lint prove coverage sanitize regress ## everything: builds, MCU vectors, generated files, lint, EVA proof, pytest (coverage gate, sanitizers), the in-process regression suite, short fuzz, HIL on vcan
 	@$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=$(FUZZ_CI_SECONDS) FUZZ_RUNS= FUZZ_TARGETS="$(FUZZ_TARGETS_CI)"
 	@tools/hil.sh
 

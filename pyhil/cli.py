@@ -218,7 +218,7 @@ BUS_HELP = ("ideal (signals straight to the controller), sim (DBC frames on the 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from pyhil.tools import bench, golden, hil, mutation
+    from pyhil.tools import bench, golden, hil, mutation, prove
 
     ap = argparse.ArgumentParser(prog="pyhil", description="PHSB VCU rig and tools")
     ap.add_argument("--version", action="version", version=f"pyhil {__version__}")
@@ -284,6 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("golden", golden, "golden vectors: the core on the emulated Cortex-M4, bit for bit (make mcu-test)"),
         ("bench", bench, "instructions per step, rig speed, ARM sizes (make bench)"),
         ("mutation", mutation, "mutation testing of the strategy and safety code (make mutation)"),
+        ("prove", prove, "Frama-C over the core: EVA with 0 alarms for any call sequence (make prove)"),
     ):
         t = sub.add_parser(name, help=text, description=(mod.__doc__ or text).split("\n\n")[0],
                            formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -62,6 +62,9 @@ static inline int32_t vcu_neg_sat(int32_t x)
  * int64; the quotient is saturated. */
 static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
 {
+    /* Frama-C EVA (make prove) keeps the signs of den apart, so that the guard below
+     * visibly excludes 0 from the divisor. */
+    /*@ split den < 0; */
     return (den == 0) ? 0 : vcu_sat_i64(((int64_t)x * num) / den);
 }
 

@@ -78,7 +78,7 @@ static void drive_high_speed(const vcu_split_in_t *in, const vcu_calib_t *cal, v
         const int32_t cap = trq_for_draw_dNm(in->p_dis_max_W, n, tm_cap_dNm(in, in->tm_mot_max_dNm), cal);
         out->tm_dNm = vcu_min_i32(in->td_dNm - te_max, cap);
         /* Driving priority: what the motor cannot give, the engine adds up to full load. */
-        out->eng_dNm = vcu_min_i32(in->td_dNm - out->tm_dNm, vcu_lut(&vcu_map_eng_full, n));
+        out->eng_dNm = vcu_min_i32(vcu_sub_sat(in->td_dNm, out->tm_dNm), vcu_lut(&vcu_map_eng_full, n));
         out->eng_dNm = vcu_max_i32(out->eng_dNm, te_max);
         out->work_mode = (out->tm_dNm > 0) ? (uint8_t)VCU_WM_PARALLEL : (uint8_t)VCU_WM_ENGINE_DIRECT;
     }
@@ -97,7 +97,7 @@ static void drive_high_speed_charge(const vcu_split_in_t *in, const vcu_calib_t 
         return;
     }
     const int32_t t_chg = trq_for_charge_dNm((int32_t)cal->cs_charge_pwr_hW * 100, n, INT32_MAX, cal);
-    const int32_t target = vcu_clamp_i32(in->td_dNm + t_chg, te_min, te_max);
+    const int32_t target = vcu_clamp_i32(vcu_add_sat(in->td_dNm, t_chg), te_min, te_max);
     const int32_t isg_cap = trq_for_charge_dNm(in->p_chg_max_W, n, isg_gen_cap_dNm(in, n), cal);
     const int32_t isg_mag = vcu_min_i32(target - in->td_dNm, isg_cap);
     const int32_t eng = in->td_dNm + isg_mag;
@@ -138,7 +138,7 @@ static void drive_series(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_s
     int32_t p_apu = apu_power_W(p_dem, charge_band, cal, &sub);
     /* Charge limit: the APU gives way first (never below its lower limit). */
     if (p_apu - p_dem > in->p_chg_max_W) {
-        p_apu = p_dem + in->p_chg_max_W;
+        p_apu = vcu_add_sat(p_dem, in->p_chg_max_W);
         sub = (p_apu > p_dem) ? (uint8_t)VCU_SS_APU_CHARGE : (uint8_t)VCU_SS_APU_DIRECT;
     }
     const int32_t p_hw = p_apu / 100;
@@ -186,7 +186,7 @@ static void brake(const vcu_split_in_t *in, const vcu_calib_t *cal, vcu_split_t 
     out->tm_dNm = -regen;
     /* Friction covers what regeneration does not deliver yet (the motor lags its
      * command by a step or two) or at all. */
-    out->brk_fric_shaft_dNm = demand - vcu_min_i32(regen, in->regen_act_dNm);
+    out->brk_fric_shaft_dNm = vcu_sub_sat(demand, vcu_min_i32(regen, in->regen_act_dNm));
     if (regen > 0) {
         out->work_mode = (in->clutch_closed != 0u) ? (uint8_t)VCU_WM_REGEN_HIGH : (uint8_t)VCU_WM_REGEN_LOW;
     } else {

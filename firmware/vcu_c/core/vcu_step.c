@@ -138,7 +138,7 @@ static int32_t demand_filter(int32_t prev, int32_t target, int32_t step)
     if (target <= 0) {
         return target;
     }
-    return vcu_min_i32(target, vcu_max_i32(prev, 0) + step);
+    return vcu_min_i32(target, vcu_add_sat(vcu_max_i32(prev, 0), step));
 }
 
 /* A plug-in charge counts as a rising edge of a fresh pedal frame at standstill. */
