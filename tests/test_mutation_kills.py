@@ -347,6 +347,70 @@ def test_the_apu_limits_are_sharp_thresholds_of_the_motor_draw(vcu, area):
     assert len(seen) == 4, "the sweep did not reach both sides of both limits"
 
 
+# ---------------------------------------------------------------- SoC supervision (vcu_step.c)
+
+# docs/faults.md: a SoC step larger than soc_jump_max (2.00 %) is held until
+# soc_jump_confirm_frames (5) consistent frames confirm it; 100.00 % is in range. One
+# signal-level step is one BMS frame here.
+
+def soc_steps(vcu: Vcu, socs: list[float], **kw) -> list[tuple[float, bool]]:
+    """(SoC the rules used, SOC_JUMP flagged) after each step."""
+    out = []
+    for soc in socs:
+        o = vcu.step(at(0, soc_pct=soc, **kw))
+        out.append((o.soc_used_pct, bool(o.fault_flags & Fault.SOC_JUMP)))
+    return out
+
+
+def test_soc_of_100_percent_is_in_range(vcu):
+    """The DBC's and the check's maximum itself is valid (vcu_step.c #32)."""
+    start(vcu, 99.0)
+    o = vcu.step(at(0, soc_pct=100.0))
+    assert o.soc_used_pct == 100.0 and not o.fault_flags & Fault.SIGNAL_RANGE
+    o = vcu.step(at(0, soc_pct=100.01))
+    assert o.soc_used_pct == 100.0 and o.fault_flags & Fault.SIGNAL_RANGE
+
+
+def test_lost_bms_keeps_the_last_accepted_soc(vcu):
+    """With BMS_Status lost, a different value in the (stale) input is not taken
+    (vcu_step.c #26)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    start(vcu, 50.0)
+    assert soc_steps(vcu, [41.0] * 3, valid=SRC_ALL & ~Src.BMS) == [(50.0, False)] * 3
+
+
+def test_a_soc_step_of_exactly_the_limit_is_taken_at_once(vcu):
+    """2.00 % is not a jump, 2.01 % is (vcu_step.c #43)."""
+    start(vcu, 50.0)
+    assert soc_steps(vcu, [52.0]) == [(52.0, False)]
+    assert soc_steps(vcu, [54.01]) == [(52.0, True)]
+
+
+def test_a_jump_is_confirmed_on_exactly_the_fifth_frame(vcu):
+    """Held for 4 frames, taken with the 5th (vcu_step.c #65)."""
+    start(vcu, 50.0)
+    assert soc_steps(vcu, [60.0] * 6) == [(50.0, True)] * 4 + [(60.0, False)] * 2
+
+
+def test_an_interrupted_jump_starts_its_count_again(vcu):
+    """3 frames of a jump, one normal frame, then the jump again needs all 5 frames
+    (vcu_step.c #46, #47: the count reset by an accepted value)."""
+    start(vcu, 50.0)
+    got = soc_steps(vcu, [60.0] * 3 + [50.5] + [60.0] * 5)
+    assert got == [(50.0, True)] * 3 + [(50.5, False)] + [(50.5, True)] * 4 + [(60.0, False)]
+
+
+def test_alternating_jump_targets_are_never_confirmed(vcu):
+    """A jump is confirmed only by frames consistent with each other: 60 % and 70 % in
+    turn never are (vcu_step.c #51); a candidate drifting by exactly the limit still is
+    consistent (#52)."""
+    start(vcu, 50.0)
+    assert soc_steps(vcu, [60.0, 70.0] * 5) == [(50.0, True)] * 10
+    start(vcu, 50.0)
+    assert soc_steps(vcu, [60.0, 62.0, 60.0, 62.0, 60.0]) == [(50.0, True)] * 4 + [(60.0, False)]
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
