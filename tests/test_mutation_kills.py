@@ -411,6 +411,18 @@ def test_alternating_jump_targets_are_never_confirmed(vcu):
     assert soc_steps(vcu, [60.0, 62.0, 60.0, 62.0, 60.0]) == [(50.0, True)] * 4 + [(60.0, False)]
 
 
+@pytest.mark.parametrize(("soc", "expected"), [(80.0, EM.EV), (50.0, EM.CD), (20.0, EM.CS)])
+def test_the_first_soc_sets_the_energy_mode_even_in_safe_stop(vcu, soc, expected):
+    """Power up with the drive motor lost: safe stop from the first task, where the
+    energy rules do not run, yet the mode reported is the one the first accepted SoC
+    gives (Fig. 6), not the reset value EV (vcu_step.c #71, #75)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    vcu.reset()
+    o = vcu.step(at(0, soc_pct=soc, valid=SRC_ALL & ~Src.TM))
+    assert o.fault_flags & Fault.SAFE_STOP and o.energy_mode == expected
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
