@@ -423,6 +423,28 @@ def test_the_first_soc_sets_the_energy_mode_even_in_safe_stop(vcu, soc, expected
     assert o.fault_flags & Fault.SAFE_STOP and o.energy_mode == expected
 
 
+def test_wheel_speed_range_ends_at_the_dbc_maximum(vcu):
+    """150.00 km/h (CHS_Speed's maximum) is in range, 150.01 km/h is not (vcu_step.c
+    #87)."""
+    start(vcu, 50.0, 150.0)
+    assert not vcu.step(at(150.0, soc_pct=50)).fault_flags & Fault.SIGNAL_RANGE
+    o = vcu.step(Inputs(soc_pct=50, veh_spd_kmh=150.01, tm_spd_rpm=150.0 * RPM_PER_KMH))
+    assert o.fault_flags & Fault.SIGNAL_RANGE
+
+
+def test_an_out_of_range_wheel_speed_is_replaced_by_the_motors(vcu):
+    """Wheel speed 200 km/h (out of range) with the motor at 5.5 km/h: the rules use the
+    motor's speed from the first such frame, so regeneration stays at half of the
+    demand as at 5.5 km/h; the plausibility check would only replace it after its
+    debounce (vcu_step.c #90)."""
+    start(vcu, 50.0, 5.5)
+    enter(vcu, at(5.5, soc_pct=50, brk_pedal_pct=10))
+    for _ in range(3):
+        o = vcu.step(Inputs(soc_pct=50, veh_spd_kmh=200.0, tm_spd_rpm=5.5 * RPM_PER_KMH, brk_pedal_pct=10))
+        assert o.fault_flags & Fault.SIGNAL_RANGE and o.work_mode == WM.REGEN_LOW
+        assert -o.tm_trq_Nm == pytest.approx(0.5 * -o.td_Nm, abs=2.0)
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
