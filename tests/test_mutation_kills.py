@@ -445,6 +445,26 @@ def test_an_out_of_range_wheel_speed_is_replaced_by_the_motors(vcu):
         assert -o.tm_trq_Nm == pytest.approx(0.5 * -o.td_Nm, abs=2.0)
 
 
+def test_speed_plausibility_threshold_and_sources(vcu):
+    """Wheel and motor speed 5.00 km/h apart agree, 5.01 km/h apart disagree (after the
+    debounce of 10 steps: vcu_step.c #101). The motor's 1000 rpm read as 32.81 km/h in
+    the controller's units (100000 / 30470 c01kmh per rpm, truncated). With the wheel
+    speed lost, its stale value is not compared (#96): lost, not implausible."""
+    from pyhil.controller import SRC_ALL, Src
+
+    motor_kmh = 32.81
+    start(vcu, 50.0, motor_kmh)
+    for wheel, flagged in ((motor_kmh + 5.00, False), (motor_kmh + 5.01, True)):
+        inp = Inputs(soc_pct=50, veh_spd_kmh=wheel, tm_spd_rpm=1000)
+        flags = [bool(vcu.step(inp).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(20)]
+        assert flags[-1] == flagged, f"wheel {wheel} km/h"
+        settle(vcu, at(motor_kmh, soc_pct=50), 30)
+    stale = Inputs(soc_pct=50, veh_spd_kmh=60.0, tm_spd_rpm=1000, valid=SRC_ALL & ~Src.SPEED)
+    for _ in range(20):
+        o = vcu.step(stale)
+        assert o.fault_flags & Fault.SPEED_LOST and not o.fault_flags & Fault.SPEED_IMPLAUSIBLE
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
