@@ -465,6 +465,19 @@ def test_speed_plausibility_threshold_and_sources(vcu):
         assert o.fault_flags & Fault.SPEED_LOST and not o.fault_flags & Fault.SPEED_IMPLAUSIBLE
 
 
+def test_speed_implausibility_holds_and_recovers_in_the_detection_time(vcu):
+    """Implausible for 300 steps stays flagged (the up/down counter is capped, it does
+    not wrap: vcu_step.c #104); agreeing again clears it after exactly as many steps as
+    detection took, 10 (the cap: #105; the count down: #108)."""
+    start(vcu, 50.0, 32.81)
+    bad = Inputs(soc_pct=50, veh_spd_kmh=60.0, tm_spd_rpm=1000)
+    flags = [bool(vcu.step(bad).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(300)]
+    assert flags == [False] * 9 + [True] * 291
+    good = Inputs(soc_pct=50, veh_spd_kmh=32.81, tm_spd_rpm=1000)
+    flags = [bool(vcu.step(good).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(12)]
+    assert flags == [True] * 9 + [False] * 3
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
