@@ -478,6 +478,18 @@ def test_speed_implausibility_holds_and_recovers_in_the_detection_time(vcu):
     assert flags == [True] * 9 + [False] * 3
 
 
+def test_pedal_range_ends_at_100_percent_and_the_brake_is_clamped(vcu):
+    """100.0 % of either pedal is in range, 100.1 % is not; a brake reading above 100 %
+    demands the full braking torque, not more (vcu_step.c: supervise_brake)."""
+    start(vcu, 50.0, 30.0)
+    full = enter(vcu, at(30.0, soc_pct=50, brk_pedal_pct=100.0), 5)
+    assert not full.fault_flags & Fault.SIGNAL_RANGE
+    over = vcu.step(at(30.0, soc_pct=50, brk_pedal_pct=100.1))
+    assert over.fault_flags & Fault.SIGNAL_RANGE and over.td_Nm == full.td_Nm == -6700.0
+    o = enter(vcu, at(30.0, soc_pct=50, acc_pedal_pct=100.0), 5)
+    assert not o.fault_flags & Fault.SIGNAL_RANGE
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
