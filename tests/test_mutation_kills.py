@@ -99,6 +99,18 @@ def test_pedals_at_the_deadband_give_no_demand(vcu):
     assert enter(vcu, at(30.0, soc_pct=50, acc_pedal_pct=0.6), 20).td_Nm > 0
 
 
+@pytest.mark.parametrize("v_kmh", [0.0, 25.0, 60.0])
+def test_full_accelerator_demands_the_motor_peak_torque(vcu, area, v_kmh):
+    """Paper eq. 4: Td = acc x Ttot(n); at full pedal exactly the drive motor's peak
+    torque at the shaft speed, from the motor's data, to the table's 0.1 Nm (plus the
+    table's linear interpolation between its 60 rpm points: 0.5 Nm) (vcu_energy.c #72:
+    the per-mille scale off by one)."""
+    start(vcu, 80.0, v_kmh)
+    o = enter(vcu, at(v_kmh, soc_pct=80, acc_pedal_pct=100.0), 30)
+    n = round(v_kmh * RPM_PER_KMH)
+    assert o.td_Nm == pytest.approx(area.tm.max_torque(n), abs=0.5)
+
+
 # ---------------------------------------------------------------- the split (vcu_split.c)
 
 def test_launch_from_standstill(vcu):
