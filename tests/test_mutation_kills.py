@@ -359,6 +359,49 @@ def test_the_apu_limits_are_sharp_thresholds_of_the_motor_draw(vcu, area):
     assert len(seen) == 4, "the sweep did not reach both sides of both limits"
 
 
+def no_repair(o) -> bool:
+    return not o.fault_flags & Fault.SAFETY_CLAMP
+
+
+def test_series_start_spins_the_engine_up_without_fuel(vcu, area):
+    """CS at low speed with the engine standing (ECU 0 rpm): the strategy itself asks
+    for no engine or ISG torque, only the APU set-point and eng_on (the ISG's speed
+    control cranks it), so the safety layer has nothing to cut (vcu_split.c #175, #233,
+    #235: series torques while the engine does not turn, which only the layer's repair
+    hid)."""
+    cs_at(vcu, 29.5, 15.0)
+    for _ in range(20):
+        o = vcu.step(at(15.0, soc_pct=29.5, acc_pedal_pct=20, eng_spd_rpm=0))
+        assert o.work_mode == WM.PURE_ELECTRIC and o.eng_on and o.eng_spd_req_rpm > 0
+        assert o.eng_trq_Nm == 0 and o.isg_trq_Nm == 0 and o.tm_trq_Nm > 0 and no_repair(o)
+
+
+@pytest.mark.parametrize("lost", ["ENG", "ISG"])
+def test_cs_with_the_engine_side_lost_proposes_no_series(vcu, lost):
+    """The strategy, not only the layer, leaves the APU off when the engine or the ISG
+    is lost (vcu_split.c #229: series with the engine not allowed)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    cs_at(vcu, 29.5, 15.0)
+    for _ in range(30):
+        o = vcu.step(at(15.0, soc_pct=29.5, acc_pedal_pct=20, valid=SRC_ALL & ~Src[lost]))
+    assert o.work_mode == WM.PURE_ELECTRIC and o.eng_trq_Nm == 0 and o.isg_trq_Nm == 0 and no_repair(o)
+
+
+def test_coasting_is_driving_not_braking(vcu):
+    """Zero demand (no pedal) takes the driving rules, not the braking path: in CS at
+    low speed the APU keeps charging at its lower limit (series, APU_CHARGE), in CD the
+    drive motor idles (PURE_ELECTRIC); no friction brake either way (vcu_split.c #198,
+    #200: `td < 0` as `td <= 0`). The paper's braking rules are for a pressed brake."""
+    cs_at(vcu, 29.5, 15.0)
+    o = settle(vcu, at(15.0, soc_pct=29.5), 60)
+    assert (o.work_mode, o.series_sub) == (WM.SERIES, SS.APU_CHARGE) and o.td_Nm == 0
+    assert o.eng_trq_Nm > 0 and o.brk_fric_wheel_Nm == 0 and no_repair(o)
+    start(vcu, 50.0, 25.0)
+    o = settle(vcu, at(25.0, soc_pct=50), 60)
+    assert o.work_mode == WM.PURE_ELECTRIC and o.tm_trq_Nm == 0 and o.brk_fric_wheel_Nm == 0
+
+
 # ---------------------------------------------------------------- SoC supervision (vcu_step.c)
 
 # docs/faults.md: a SoC step larger than soc_jump_max (2.00 %) is held until
