@@ -111,6 +111,30 @@ def test_full_accelerator_demands_the_motor_peak_torque(vcu, area, v_kmh):
     assert o.td_Nm == pytest.approx(area.tm.max_torque(n), abs=0.5)
 
 
+def test_the_demand_filter_ramps_drive_and_passes_decreases_and_braking(vcu):
+    """td_slew (100 Nm per 10 ms) on a rising drive demand, from 0; a lower demand and
+    braking at once (vcu_step.c: demand_filter, its `target <= 0` branch and the ramp)."""
+    start(vcu, 80.0)
+    vcu.step(at(0, soc_pct=80))
+    tds = [vcu.step(at(0, soc_pct=80, acc_pedal_pct=100.0)).td_Nm for _ in range(15)]
+    assert tds == [100.0 * k for k in range(1, 14)] + [1337.9, 1337.9]
+    assert vcu.step(at(0, soc_pct=80, acc_pedal_pct=50.0)).td_Nm == pytest.approx(1337.9 / 2, abs=0.1)
+    assert vcu.step(at(0, soc_pct=80, brk_pedal_pct=100.0)).td_Nm == -6700.0
+
+
+def test_a_lost_pedal_frame_holds_the_last_brake_reading(vcu):
+    """DRV_Pedal lost while braking at 30 %: the last valid brake reading is held, not
+    the stale (here released) value of the input (vcu_step.c: supervise_brake)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    start(vcu, 50.0, 30.0)
+    braking = enter(vcu, at(30.0, soc_pct=50, brk_pedal_pct=30.0), 20)
+    lost = at(30.0, soc_pct=50, valid=SRC_ALL & ~Src.PEDAL)
+    for _ in range(5):
+        o = vcu.step(lost)
+        assert o.fault_flags & Fault.PEDAL_LOST and o.td_Nm == braking.td_Nm < 0
+
+
 # ---------------------------------------------------------------- the split (vcu_split.c)
 
 def test_launch_from_standstill(vcu):
