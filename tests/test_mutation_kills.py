@@ -569,6 +569,23 @@ def test_pedal_range_ends_at_100_percent_and_the_brake_is_clamped(vcu):
     assert not o.fault_flags & Fault.SIGNAL_RANGE
 
 
+def test_a_charge_counts_only_fresh_and_below_the_standstill_speed(vcu):
+    """A charge event explains a SoC step (taken at once) only from a fresh pedal frame
+    (vcu_step.c #158: a lost frame's stale flag) and below charge_spd_max, 0.50 km/h
+    exclusive (#171)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    def charge(v_kmh: float, **kw):
+        start(vcu, 50.0, v_kmh)
+        o = vcu.step(Inputs(soc_pct=80.0, veh_spd_kmh=v_kmh, tm_spd_rpm=v_kmh * RPM_PER_KMH, charge_event=True, **kw))
+        return o.soc_used_pct
+
+    assert charge(0.0) == 80.0
+    assert charge(0.0, valid=SRC_ALL & ~Src.PEDAL) == 50.0
+    assert charge(0.49) == 80.0
+    assert charge(0.50) == 50.0
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
