@@ -586,6 +586,50 @@ def test_a_charge_counts_only_fresh_and_below_the_standstill_speed(vcu):
     assert charge(0.50) == 50.0
 
 
+@pytest.mark.parametrize("lost", ["TM", "BMS"])
+def test_safe_stop_is_the_strategys_own(vcu, lost):
+    """Motor or battery lost while braking at 30 % in CD at 50 km/h, clutch closed: the
+    strategy's safe stop itself opens the clutch and gives the whole demand to the
+    friction brake, so the safety layer repairs nothing (vcu_step.c: the safe-stop
+    branch, whose clutch and friction lines only the layer's repair hid)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    start(vcu, 50.0, 50.0)
+    o = enter(vcu, at(50.0, soc_pct=50, brk_pedal_pct=30.0), 20)
+    assert o.clutch_closed and o.work_mode == WM.REGEN_HIGH
+    for _ in range(5):
+        o = vcu.step(at(50.0, soc_pct=50, brk_pedal_pct=30.0, valid=SRC_ALL & ~Src[lost]))
+        assert o.work_mode == WM.SAFE and not o.clutch_closed and no_repair(o)
+        assert o.tm_trq_Nm == 0 and o.brk_fric_wheel_Nm == pytest.approx(-o.td_Nm * 5.33, rel=0.01)
+
+
+def test_lost_battery_limits_allow_no_battery_power(vcu):
+    """BMS_Limits lost: no drive torque (a torque-cutting fault: the accelerator must be
+    released again) and no charge allowance (no regeneration, friction brakes), from the
+    strategy itself, not the layer's repair (vcu_step.c: lim_ok)."""
+    from pyhil.controller import SRC_ALL, Src
+
+    no_lim = SRC_ALL & ~Src.BMS_LIM
+    start(vcu, 50.0, 25.0)
+    enter(vcu, at(25.0, soc_pct=50, acc_pedal_pct=30.0), 20)
+    o = settle(vcu, at(25.0, soc_pct=50, acc_pedal_pct=30.0, valid=no_lim), 5)
+    assert o.fault_flags & Fault.BMS_LIM_LOST and o.tm_trq_Nm == 0 and no_repair(o)
+    o = settle(vcu, at(25.0, soc_pct=50, brk_pedal_pct=30.0, valid=no_lim), 5)
+    assert o.work_mode == WM.FRICTION_BRAKE and o.tm_trq_Nm == 0 and o.brk_fric_wheel_Nm > 0 and no_repair(o)
+
+
+def test_coasting_does_not_hold_the_clutch(vcu):
+    """The clutch is held closed below 38 km/h (down to 20 km/h) only for braking;
+    coasting with no pedal at 30 km/h opens it (vcu_step.c: the braking flag `td < 0`
+    passed to the clutch rule)."""
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    assert not settle(vcu, at(30.0, soc_pct=50), 3).clutch_closed
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
+    assert settle(vcu, at(30.0, soc_pct=50, brk_pedal_pct=10), 3).clutch_closed
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
