@@ -630,6 +630,21 @@ def test_coasting_does_not_hold_the_clutch(vcu):
     assert settle(vcu, at(30.0, soc_pct=50, brk_pedal_pct=10), 3).clutch_closed
 
 
+def test_the_strategys_clutch_follows_the_safety_layers(vcu):
+    """Clutched at 40 km/h, the engine's speed 400 rpm off the shaft's: after the 10
+    steps of the cross-check the layer opens the clutch once; the strategy takes that
+    state over (at 40 km/h, below the 42 km/h closing speed, it then keeps the clutch
+    open itself), so the layer repairs that one step only (vcu_step.c: the clutch state
+    copied back from the layer's command)."""
+    start(vcu, 50.0, 45.0)
+    assert enter(vcu, at(45.0, soc_pct=50, acc_pedal_pct=5), 20).clutch_closed
+    n = round(40.0 * RPM_PER_KMH)
+    inp = Inputs(soc_pct=50, veh_spd_kmh=40.0, tm_spd_rpm=n, acc_pedal_pct=5, eng_spd_rpm=n + 400)
+    outs = [vcu.step(inp) for _ in range(30)]
+    assert [o.clutch_closed for o in outs] == [True] * 9 + [False] * 21
+    assert [k for k, o in enumerate(outs) if not no_repair(o)] == [9]
+
+
 # ---------------------------------------------------------------- frames (vcu_can.c, vcu_e2e.c)
 
 INPUT_IDS = [272, 288, 512, 513, 528, 529, 544, 560, 561]  # the VCU's inputs in pyhil/can/phsb.dbc
