@@ -107,7 +107,7 @@ fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M execution
 	@FUZZ_OUT=build/fuzz-long FUZZ_RUNS=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  nice -n 19 firmware/fuzz/run.sh
 
-prove: setup ## Frama-C EVA over the core from firmware/prove/eva_main.c: 0 alarms for any calls, any calibration, any frames
+prove: setup ## Frama-C over the core: EVA 0 alarms for any calls, calibration, frames (firmware/prove/eva_main.c); WP proves the contracts of wp.opts
 	$(PY) -m pyhil prove
 
 regress: build ## the in-process regression suite (scenarios/regression, sim bus, parallel): JUnit, Markdown, HTML in results/regress

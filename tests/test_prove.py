@@ -22,6 +22,7 @@ CLEAN = """\
   Global metrics
   ==============
   Sloc = 3191
+[wp] Proved goals:   13 / 13
 --- Status Report Summary
     41 Completely validated
     87 Considered valid
@@ -70,6 +71,19 @@ def test_an_unproven_property_fails(kind):
     assert r.report[kind] == 1 and not r.ok
 
 
+def test_an_unproven_wp_goal_fails_with_its_name():
+    text = CLEAN.replace("[wp] Proved goals:   13 / 13",
+                         "[wp] [Timeout] Goal typed_vcu_e2e_seal_assigns (Qed:4ms) (10s)\n[wp] Proved goals:   12 / 13")
+    r = prove.parse_eva(text, INLINES)
+    assert (r.wp_proved, r.wp_goals, r.wp_unproven) == (12, 13, ["typed_vcu_e2e_seal_assigns"]) and not r.ok
+
+
+def test_no_wp_goal_is_not_a_pass():
+    """A wp.opts that names no function (or WP not running) proves nothing."""
+    r = prove.parse_eva(CLEAN.replace("[wp] Proved goals:   13 / 13\n", ""), INLINES)
+    assert r.wp_goals is None and not r.ok
+
+
 def test_no_summary_is_not_a_pass():
     """Frama-C stopping before the summary (a parse error it survived) is not 0 alarms."""
     r = prove.parse_eva("[kernel] Parsing eva_main.c\n", INLINES)
@@ -92,6 +106,7 @@ def test_the_core_headers_inlines_are_found():
 def test_the_shipped_options_and_entry_point_exist():
     root = Path(__file__).resolve().parents[1]
     assert "-eva-auto-loop-unroll" in prove.read_opts(root / prove.PROVE / prove.OPTS)
+    assert "-wp-fct" in prove.read_opts(root / prove.PROVE / prove.WP_OPTS)
     entry = (root / prove.PROVE / prove.ENTRY).read_text()
     # every public function of the core's API header is called from the entry point
     api = (root / prove.CORE / "vcu_core.h").read_text()

@@ -9,7 +9,7 @@ APT_PKGS=(build-essential cmake python3 python3-venv python3-pip gcc-arm-none-ea
           libnewlib-arm-none-eabi cppcheck clang-format valgrind binutils qemu-system-arm iproute2 kmod
           can-utils qemu-system-x86 linux-image-amd64 busybox-static  # can-utils: the port check floods with cangen; these three: a vcan VM (tools/hil.sh)
           clang llvm  # libFuzzer (make fuzz), llvm-symbolizer for its reports
-          frama-c-base)  # make prove (EVA)
+          frama-c-base why3 z3)  # make prove (EVA; WP proves with z3 through why3)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

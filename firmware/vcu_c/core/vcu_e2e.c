@@ -24,10 +24,14 @@ static const uint8_t crc8_table[256] = {
 uint8_t vcu_e2e_checksum(uint32_t id, const uint8_t *data, uint8_t dlc)
 {
     uint8_t crc = 0xFFu;
-    crc = crc8_table[crc ^ (uint8_t)(id & 0xFFu)];
-    crc = crc8_table[crc ^ (uint8_t)((id >> 8) & 0xFFu)];
+    /* The uint8_t casts change no value; they keep each index visibly below 256 for WP. */
+    crc = crc8_table[(uint8_t)(crc ^ (uint8_t)(id & 0xFFu))];
+    crc = crc8_table[(uint8_t)(crc ^ (uint8_t)((id >> 8) & 0xFFu))];
+    /*@ loop invariant 0 <= i <= dlc - 1;
+        loop assigns i, crc;
+        loop variant dlc - i; */
     for (uint32_t i = 0u; (i + 1u) < dlc; i++) {
-        crc = crc8_table[crc ^ data[i]];
+        crc = crc8_table[(uint8_t)(crc ^ data[i])];
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
