@@ -785,3 +785,34 @@ def test_init_mid_drive_starts_afresh(lib, area):
     new = Vcu(lib)
     seq = [at(0, soc_pct=60.0)] * 3 + [at(10.0, soc_pct=60.0, acc_pedal_pct=30)] * 20
     assert [used.step(i) for i in seq] == [new.step(i) for i in seq]
+
+
+def e2e_rejections(vcu: Vcu, codec, counters: list[int]) -> list[bool]:
+    """CHS_Speed frames with these alive counters, back to back (no task between, so no
+    timeout restarts the sequence): whether each was rejected (bad_e2e counted)."""
+    out = []
+    for c in counters:
+        before = vcu.rx_stats()["bad_e2e"]
+        vcu.rx_frame(*codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}, counter=c))
+        out.append(vcu.rx_stats()["bad_e2e"] > before)
+    return out
+
+
+def test_alive_counter_steps_up_to_the_calibrated_maximum(lib, codec):
+    """A step of 1 to e2e_max_counter_step (3) is accepted (two frames lost), 4 is not,
+    nor 0 (a repeat); modulo 16 (vcu_can.c #92: the step's bound)."""
+    vcu = Vcu(lib)
+    assert e2e_rejections(vcu, codec, [0, 3, 7, 7, 8, 14, 1]) == [False, False, True, True, False, True, False]
+
+
+def test_an_authentic_frame_out_of_sequence_resynchronises_the_counter(lib, codec):
+    """After a lost burst the sender's counter jumped: that frame is rejected, but being
+    authentic (good checksum) it re-synchronises, so the next one in sequence is
+    accepted (vcu_can.c #110). A frame with a bad checksum changes nothing."""
+    vcu = Vcu(lib)
+    assert e2e_rejections(vcu, codec, [0, 1, 2, 9, 10, 11]) == [False, False, False, True, False, False]
+    fid, data = codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}, counter=5)
+    before = vcu.rx_stats()["bad_e2e"]
+    vcu.rx_frame(fid, data[:-1] + bytes([data[-1] ^ 0xFF]))  # counter 5, checksum wrong
+    assert vcu.rx_stats()["bad_e2e"] == before + 1
+    assert e2e_rejections(vcu, codec, [12]) == [False], "the foreign frame did not move the counter"
