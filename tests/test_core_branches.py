@@ -315,6 +315,19 @@ def test_receive_counters_stop_at_uint32_max():
     assert sig["rx_unknown_frames"] == sig["rx_bad_length_frames"] == sig["rx_bad_e2e_frames"] == 65535
 
 
+@pytest.mark.parametrize("value", [0, 1000, 7282, 0x10005, U32_MAX])
+def test_diag_frame_sums_the_safety_hits_modulo_2_16(value):
+    """VCU_Diag.safety_clamps is the sum of the rules' hit counts, each and the sum
+    taken modulo 2^16 (a receiver takes differences; docs/faults.md): 9 x 7282 wraps to
+    2, 0x10005 counts as 5 (vcu_can.c: the sum's start and its loop)."""
+    vcu = Vcu(LIB)
+    codec = FrameCodec()
+    LIB.vcu_test_set_counters(vcu._ctx, value)
+    diag = codec.decode(0x301, dict(vcu.task_10ms())[0x301])
+    expected = sum(h & 0xFFFF for h in vcu.safety_hits().values()) & 0xFFFF
+    assert diag["safety_clamps"] == expected == (len(vcu.safety_hits()) * (value & 0xFFFF)) & 0xFFFF
+
+
 def test_safety_hit_counters_stop_at_uint32_max():
     """Rolling back with the brake pressed, rule R3 (direction) changes the strategy's
     regeneration every step (docs/safety.md); its count stops at UINT32_MAX, and the
