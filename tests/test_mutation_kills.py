@@ -816,3 +816,22 @@ def test_an_authentic_frame_out_of_sequence_resynchronises_the_counter(lib, code
     vcu.rx_frame(fid, data[:-1] + bytes([data[-1] ^ 0xFF]))  # counter 5, checksum wrong
     assert vcu.rx_stats()["bad_e2e"] == before + 1
     assert e2e_rejections(vcu, codec, [12]) == [False], "the foreign frame did not move the counter"
+
+
+def test_missed_ticks_count_in_time_and_a_huge_overrun_loses_every_source(lib, codec):
+    """One missed period ages the timeouts by 10 ms (a 20 ms frame is still fresh after
+    it) and moves the 100 ms status schedule on by one slot; 2^32 - 1 missed periods
+    lose every source (the product is clamped before it can wrap) (vcu_can.c:
+    vcu_tick_missed's clamp and its time)."""
+    vcu = Vcu(lib)
+    sent = [{fid for fid, _ in feed(vcu, codec, t, soc=50.0)} for t in range(0, 80, 10)]
+    assert [0x300 in ids for ids in sent] == [True] + [False] * 7
+    assert vcu.tick_missed(1) == 0  # the period of t = 80 ms
+    ids = {fid for fid, _ in feed(vcu, codec, 90, soc=50.0)}
+    assert 0x300 not in ids, "t = 90 ms"
+    ids = {fid for fid, _ in feed(vcu, codec, 100, soc=50.0)}
+    assert 0x300 in ids, "t = 100 ms: the status cycle counts the missed period"
+    assert not vcu.last_outputs().fault_flags & 0x1FF, "nothing lost after one missed period"
+    assert vcu.tick_missed(2**32 - 1) == 0
+    vcu.task_10ms()
+    assert vcu.last_outputs().fault_flags & 0x1FF == 0x1FF, "a huge overrun loses every source"
