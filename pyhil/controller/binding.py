@@ -405,10 +405,11 @@ class Vcu:
         if self._lib.vcu_rx_frame(self._ctx, frame_id, bytes(data), len(data)) == VCU_ERR_STATE:
             self._ok(VCU_ERR_STATE, "vcu_rx_frame")
 
-    def rx_frames(self, frames: list[tuple[int, bytes]]) -> None:
-        """Hand in a block of frames with one call (vcu_rx_frames)."""
+    def rx_frames(self, frames: list[tuple[int, bytes]]) -> int:
+        """Hand in a block of frames with one call (vcu_rx_frames); how many were
+        accepted (the others are counted in rx_stats)."""
         buf = b"".join(_FRAME.pack(fid, len(d), d) for fid, d in frames)
-        self._ok(self._lib.vcu_rx_frames(self._ctx, buf, len(frames)), "vcu_rx_frames")
+        return self._ok(self._lib.vcu_rx_frames(self._ctx, buf, len(frames)), "vcu_rx_frames")
 
     def task_10ms_batch(self) -> list[tuple[int, bytes]]:
         """task_10ms, collecting the frames with one call (vcu_tx_frames)."""
