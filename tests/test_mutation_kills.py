@@ -839,10 +839,10 @@ def test_missed_ticks_count_in_time_and_a_huge_overrun_loses_every_source(lib, c
 
 def test_rx_frames_returns_how_many_it_accepted(lib, codec):
     """vcu_rx_frames counts the frames it accepted, not the rejected ones (vcu_can.c:
-    the batch's count): 3 good, an unknown identifier, a short frame, a bad checksum."""
+    the batch's count): 4 good, an unknown identifier, a short frame, a bad checksum."""
     vcu = Vcu(lib)
-    good = [codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}) for _ in range(3)]
+    good = [codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}) for _ in range(4)]
     fid, data = codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0})
     bad = [(0x7FF, bytes(8)), (fid, data[:3]), (fid, data[:-1] + bytes([data[-1] ^ 0xFF]))]
-    assert vcu.rx_frames(good[:2] + bad + good[2:]) == 3
+    assert vcu.rx_frames(good[:2] + bad + good[2:]) == 4
     assert vcu.rx_stats() == {"unknown_id": 1, "bad_length": 1, "bad_e2e": 1}
