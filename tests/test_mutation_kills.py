@@ -846,3 +846,22 @@ def test_rx_frames_returns_how_many_it_accepted(lib, codec):
     bad = [(0x7FF, bytes(8)), (fid, data[:3]), (fid, data[:-1] + bytes([data[-1] ^ 0xFF]))]
     assert vcu.rx_frames(good[:2] + bad + good[2:]) == 4
     assert vcu.rx_stats() == {"unknown_id": 1, "bad_length": 1, "bad_e2e": 1}
+
+
+def test_tx_frames_stops_at_max(lib):
+    """vcu_tx_frames writes at most `max` frames and leaves the rest queued for the next
+    call: at t = 0 the task queues 4 (both commands, status, diagnostics); 1 + 2 + 1,
+    and nothing is written past each call's room (vcu_can.c: `n < max`)."""
+    import ctypes as C
+
+    vcu = Vcu(lib)
+    assert lib.vcu_task_10ms(vcu._ctx) == 0
+    frame_size = 12  # vcu_frame_t: id (2), dlc (1), data (8), padding (1)
+    got = []
+    for room in (1, 2, 3):
+        size = frame_size * (room + 1)
+        buf = C.create_string_buffer(b"\xAA" * size, size)
+        n = lib.vcu_tx_frames(vcu._ctx, buf, room)
+        got.append(n)
+        assert buf.raw[n * frame_size:] == b"\xAA" * (frame_size * (room + 1 - n)), "written past the room"
+    assert got == [1, 2, 1]
