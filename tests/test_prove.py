@@ -84,6 +84,13 @@ def test_no_wp_goal_is_not_a_pass():
     assert r.wp_goals is None and not r.ok
 
 
+def test_no_list_of_uncalled_functions_is_not_a_pass():
+    """Without the metrics' list nothing shows that the entry point reaches every function."""
+    text = CLEAN.replace("Potential entry points (4)", "Something else (4)")
+    r = prove.parse_eva(text, INLINES)
+    assert not r.entry_points_seen and not r.ok
+
+
 def test_no_summary_is_not_a_pass():
     """Frama-C stopping before the summary (a parse error it survived) is not 0 alarms."""
     r = prove.parse_eva("[kernel] Parsing eva_main.c\n", INLINES)

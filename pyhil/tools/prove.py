@@ -52,6 +52,7 @@ class EvaResult:
     alarms: list[tuple[str, str]] = field(default_factory=list)  # (file:line, the assertion)
     summary_alarms: int | None = None
     unreached: list[str] = field(default_factory=list)
+    entry_points_seen: bool = True  # the metrics' list of functions nothing calls was found
     report: dict[str, int] = field(default_factory=dict)
     wp_proved: int = 0
     wp_goals: int | None = None
@@ -60,7 +61,7 @@ class EvaResult:
 
     @property
     def ok(self) -> bool:
-        return (not self.alarms and self.summary_alarms == 0 and not self.unreached
+        return (not self.alarms and self.summary_alarms == 0 and self.entry_points_seen and not self.unreached
                 and self.report.get("To be validated", 0) == 0 and self.report.get("Invalid", 0) == 0
                 and self.wp_goals is not None and self.wp_goals > 0 and self.wp_proved == self.wp_goals)
 
@@ -68,7 +69,7 @@ class EvaResult:
 def read_opts(path: Path) -> list[str]:
     """The options file: comments and blank lines dropped, each line split on blanks."""
     if not path.is_file():
-        raise ProveError(f"{path}: missing (the EVA options of make prove)")
+        raise ProveError(f"{path}: missing (an options file of make prove)")
     out: list[str] = []
     for line in path.read_text().splitlines():
         line = line.split("#", 1)[0].strip()
@@ -94,10 +95,10 @@ def parse_eva(text: str, inlines: set[str]) -> EvaResult:
     counts = _SUMMARY_ALARMS.findall(text)
     if counts:
         r.summary_alarms = int(counts[-1])
-    elif "0 alarms generated" not in text and "No alarms" not in text:
-        r.summary_alarms = None
     m = _ENTRY_POINTS.search(text)
-    if m:
+    if m is None:
+        r.entry_points_seen = False
+    else:
         names = [n.strip() for n in m["names"].replace("\n", " ").split(";") if n.strip()]
         base = [re.sub(r"_\d+$", "", n) for n in names]
         r.unreached = [n for n, b in zip(names, base, strict=True) if n != "main" and n not in inlines and b not in inlines]
@@ -177,13 +178,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"prove: {name} is never called from {PROVE / ENTRY}: add it there, so that EVA analyses it")
     if r.summary_alarms is None:
         print(f"prove: no alarm summary in Frama-C's output ({log})")
+    if not r.entry_points_seen:
+        print(f"prove: no list of uncalled functions in Frama-C's output ({log})")
     for kind in ("To be validated", "Invalid"):
         if r.report.get(kind):
-            print(f"prove: {r.report[kind]} ACSL properties {kind.lower()} (list: {log})")
+            n = r.report[kind]
+            print(f"prove: {n} ACSL {'property' if n == 1 else 'properties'} {kind.lower()} (list: {log})")
     for goal in r.wp_unproven:
         print(f"prove: WP did not prove {goal}")
     valid = r.report.get("Completely validated", 0) + r.report.get("Considered valid", 0)
-    print(f"prove: EVA {r.summary_alarms if r.summary_alarms is not None else '?'} alarms, "
+    alarms = "?" if r.summary_alarms is None else r.summary_alarms
+    print(f"prove: EVA {alarms} alarm{'' if alarms == 1 else 's'}, "
           f"{len(r.unreached)} functions outside the analysis; WP {r.wp_proved} of "
           f"{r.wp_goals if r.wp_goals is not None else '?'} goals proven; {valid} properties valid "
           f"({r.seconds:.0f} s; log {log})")
