@@ -8,6 +8,7 @@ standstill, so the tests hold for a controller that demands both (issue 8, secti
 
 from __future__ import annotations
 
+import ctypes as C
 from dataclasses import replace
 
 import pytest
@@ -15,8 +16,8 @@ from conftest import settle
 from test_rules import CASES as RULE_CASES
 from test_rules import inputs_for as rule_inputs
 
+from pyhil.controller import SRC_ALL, Fault, Inputs, Src, Vcu
 from pyhil.controller import EnergyMode as EM
-from pyhil.controller import Fault, Inputs, Vcu
 from pyhil.controller import SeriesSub as SS
 from pyhil.controller import WorkMode as WM
 
@@ -125,8 +126,6 @@ def test_the_demand_filter_ramps_drive_and_passes_decreases_and_braking(vcu):
 def test_a_lost_pedal_frame_holds_the_last_brake_reading(vcu):
     """DRV_Pedal lost while braking at 30 %: the last valid brake reading is held, not
     the stale (here released) value of the input (vcu_step.c: supervise_brake)."""
-    from pyhil.controller import SRC_ALL, Src
-
     start(vcu, 50.0, 30.0)
     braking = enter(vcu, at(30.0, soc_pct=50, brk_pedal_pct=30.0), 20)
     lost = at(30.0, soc_pct=50, valid=SRC_ALL & ~Src.PEDAL)
@@ -254,8 +253,6 @@ def test_series_charge_limited_by_the_bms(vcu, area):
 def test_cs_with_the_engine_lost_drives_electric(vcu, area):
     """CS at low speed with the engine's frame lost: no series mode, the drive motor
     alone (vcu_split.c #215, #218, #222)."""
-    from pyhil.controller import SRC_ALL, Src
-
     v = 25.0
     cs_at(vcu, 29.5, v)
     o = enter(vcu, at(v, soc_pct=29.5, acc_pedal_pct=20, valid=SRC_ALL & ~Src.ENG))
@@ -404,8 +401,6 @@ def test_series_start_spins_the_engine_up_without_fuel(vcu, area):
 def test_cs_with_the_engine_side_lost_proposes_no_series(vcu, lost):
     """The strategy, not only the layer, leaves the APU off when the engine or the ISG
     is lost (vcu_split.c #229: series with the engine not allowed)."""
-    from pyhil.controller import SRC_ALL, Src
-
     cs_at(vcu, 29.5, 15.0)
     for _ in range(30):
         o = vcu.step(at(15.0, soc_pct=29.5, acc_pedal_pct=20, valid=SRC_ALL & ~Src[lost]))
@@ -453,8 +448,6 @@ def test_soc_of_100_percent_is_in_range(vcu):
 def test_lost_bms_keeps_the_last_accepted_soc(vcu):
     """With BMS_Status lost, a different value in the (stale) input is not taken
     (vcu_step.c #26)."""
-    from pyhil.controller import SRC_ALL, Src
-
     start(vcu, 50.0)
     assert soc_steps(vcu, [41.0] * 3, valid=SRC_ALL & ~Src.BMS) == [(50.0, False)] * 3
 
@@ -495,8 +488,6 @@ def test_the_first_soc_sets_the_energy_mode_even_in_safe_stop(vcu, soc, expected
     """Power up with the drive motor lost: safe stop from the first task, where the
     energy rules do not run, yet the mode reported is the one the first accepted SoC
     gives (Fig. 6), not the reset value EV (vcu_step.c #71, #75)."""
-    from pyhil.controller import SRC_ALL, Src
-
     vcu.reset()
     o = vcu.step(at(0, soc_pct=soc, valid=SRC_ALL & ~Src.TM))
     assert o.fault_flags & Fault.SAFE_STOP and o.energy_mode == expected
@@ -529,8 +520,6 @@ def test_speed_plausibility_threshold_and_sources(vcu):
     debounce of 10 steps: vcu_step.c #101). The motor's 1000 rpm read as 32.81 km/h in
     the controller's units (100000 / 30470 c01kmh per rpm, truncated). With the wheel
     speed lost, its stale value is not compared (#96): lost, not implausible."""
-    from pyhil.controller import SRC_ALL, Src
-
     motor_kmh = 32.81
     start(vcu, 50.0, motor_kmh)
     for wheel, flagged in ((motor_kmh + 5.00, False), (motor_kmh + 5.01, True)):
@@ -573,8 +562,6 @@ def test_a_charge_counts_only_fresh_and_below_the_standstill_speed(vcu):
     """A charge event explains a SoC step (taken at once) only from a fresh pedal frame
     (vcu_step.c #158: a lost frame's stale flag) and below charge_spd_max, 0.50 km/h
     exclusive (#171)."""
-    from pyhil.controller import SRC_ALL, Src
-
     def charge(v_kmh: float, **kw):
         start(vcu, 50.0, v_kmh)
         o = vcu.step(Inputs(soc_pct=80.0, veh_spd_kmh=v_kmh, tm_spd_rpm=v_kmh * RPM_PER_KMH, charge_event=True, **kw))
@@ -592,8 +579,6 @@ def test_safe_stop_is_the_strategys_own(vcu, lost):
     strategy's safe stop itself opens the clutch and gives the whole demand to the
     friction brake, so the safety layer repairs nothing (vcu_step.c: the safe-stop
     branch, whose clutch and friction lines only the layer's repair hid)."""
-    from pyhil.controller import SRC_ALL, Src
-
     start(vcu, 50.0, 50.0)
     o = enter(vcu, at(50.0, soc_pct=50, brk_pedal_pct=30.0), 20)
     assert o.clutch_closed and o.work_mode == WM.REGEN_HIGH
@@ -607,8 +592,6 @@ def test_lost_battery_limits_allow_no_battery_power(vcu):
     """BMS_Limits lost: no drive torque (a torque-cutting fault: the accelerator must be
     released again) and no charge allowance (no regeneration, friction brakes), from the
     strategy itself, not the layer's repair (vcu_step.c: lim_ok)."""
-    from pyhil.controller import SRC_ALL, Src
-
     no_lim = SRC_ALL & ~Src.BMS_LIM
     start(vcu, 50.0, 25.0)
     enter(vcu, at(25.0, soc_pct=50, acc_pedal_pct=30.0), 20)
@@ -730,8 +713,6 @@ def test_transmitted_frames_are_sealed_counted_and_timed(lib, codec):
 
 def test_rx_ids_lists_the_input_messages(lib):
     """vcu_rx_ids, the port's receive filter (vcu_can.c #206-#218)."""
-    import ctypes as C
-
     lib.vcu_rx_ids.restype = C.c_uint32
     lib.vcu_rx_ids.argtypes = [C.POINTER(C.c_uint16), C.c_uint32]
     ids = (C.c_uint16 * 16)(*([0xFFFF] * 16))
@@ -852,8 +833,6 @@ def test_tx_frames_stops_at_max(lib):
     """vcu_tx_frames writes at most `max` frames and leaves the rest queued for the next
     call: at t = 0 the task queues 4 (both commands, status, diagnostics); 1 + 2 + 1,
     and nothing is written past each call's room (vcu_can.c: `n < max`)."""
-    import ctypes as C
-
     vcu = Vcu(lib)
     assert lib.vcu_task_10ms(vcu._ctx) == 0
     frame_size = 12  # vcu_frame_t: id (2), dlc (1), data (8), padding (1)
