@@ -51,7 +51,7 @@ static int32_t any_i32(void)
 /* The frame-level and signal-level API on the one context. */
 static void context_call(const vcu_calib_t *cal)
 {
-    uint8_t data[8];
+    uint8_t data[UINT8_MAX]; /* room for any length a port may pass (a raw DLC, a CAN FD length) */
     vcu_frame_t frames[VCU_TX_QUEUE_LEN + 2u];
     vcu_inputs_t in;
     vcu_outputs_t out;
@@ -60,7 +60,7 @@ static void context_call(const vcu_calib_t *cal)
     switch (any_u32(0u, 9u)) {
     case 0u:
         any_bytes(data, sizeof data);
-        (void)vcu_rx_frame(&ctx, any_u32(0u, UINT32_MAX), data, (uint8_t)any_u32(0u, 8u));
+        (void)vcu_rx_frame(&ctx, any_u32(0u, UINT32_MAX), data, any_u8());
         break;
     case 1u:
         (void)vcu_task_10ms(&ctx);
