@@ -317,9 +317,9 @@ def test_receive_counters_stop_at_uint32_max():
 
 @pytest.mark.parametrize("value", [0, 1000, 7282, 0x10005, U32_MAX])
 def test_diag_frame_sums_the_safety_hits_modulo_2_16(value):
-    """VCU_Diag.safety_clamps is the sum of the rules' hit counts, each and the sum
-    taken modulo 2^16 (a receiver takes differences; docs/faults.md): 9 x 7282 wraps to
-    2, 0x10005 counts as 5 (vcu_can.c: the sum's start and its loop)."""
+    """VCU_Diag.safety_clamps is the sum of the rules' hit counts modulo 2^16 (a receiver
+    takes differences; docs/faults.md): 9 x 7282 wraps to 2, 9 x 0x10005 reads 45
+    (vcu_can.c: the sum's start, its loop and its masks)."""
     vcu = Vcu(LIB)
     codec = FrameCodec()
     LIB.vcu_test_set_counters(vcu._ctx, value)

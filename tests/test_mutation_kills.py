@@ -835,7 +835,9 @@ def test_tx_frames_stops_at_max(lib):
     and nothing is written past each call's room (vcu_can.c: `n < max`)."""
     vcu = Vcu(lib)
     assert lib.vcu_task_10ms(vcu._ctx) == 0
-    frame_size = 12  # vcu_frame_t: id (2), dlc (1), data (8), padding (1)
+    from pyhil.controller.binding import RawFrame
+
+    frame_size = C.sizeof(RawFrame)  # vcu_frame_t
     got = []
     for room in (1, 2, 3):
         size = frame_size * (room + 1)
