@@ -24,6 +24,9 @@ CLEAN = """\
   Global metrics
   ==============
   Sloc = 3191
+[metrics] Eva coverage statistics
+  Syntactically reachable functions = 182 (out of 240)
+  Semantically reached functions = 182
 [wp] [Z3 4.8.12] Goal typed_vcu_e2e_seal_assigns : Valid (0.2s)
 [wp] Proved goals:   13 / 13
 --- Status Report Summary
@@ -152,3 +155,11 @@ def test_the_log_path_is_checked_before_the_analysis(tmp_path: Path):
             prove.writable_log(bad)
     assert (tmp_path / "notes.md").read_text() == "keep me"
     assert prove.writable_log(tmp_path / "new" / "eva.log").parent.is_dir()
+
+
+def test_a_function_called_but_never_reached_fails():
+    """A path made dead for EVA (e.g. every vcu_init refused) hides the functions behind
+    it: reached must equal reachable."""
+    r = prove.parse_eva(CLEAN.replace("Semantically reached functions = 182", "Semantically reached functions = 150"),
+                        INLINES)
+    assert r.dead_functions == 32 and not r.ok

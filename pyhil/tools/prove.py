@@ -44,6 +44,8 @@ _WP_UNPROVEN = re.compile(r"^\[wp\] \[[^\]]+\] Goal (\S+)(?! : Valid)(?:\s|$)", 
 _REPORT = re.compile(r"^\s*(\d+) ([A-Z][a-z]+(?: [a-z]+)*)\s*$", re.M)
 _REPORT_OK = {"Completely validated", "Considered valid", "Total"}
 _NO_WARNINGS = "No errors or warnings raised during the analysis."
+_REACHABLE = re.compile(r"Syntactically reachable functions = (\d+)")
+_REACHED = re.compile(r"Semantically reached functions = (\d+)")
 _NO_UNDEFINED = re.compile(r"Undefined and unspecified functions \(0\)")
 
 
@@ -58,6 +60,7 @@ class EvaResult:
     unreached: list[str] = field(default_factory=list)
     entry_points_seen: bool = True  # the metrics' list of functions nothing calls was found
     clean_run: bool = True  # no Frama-C warning, every called function defined
+    dead_functions: int | None = None  # called in the source, never reached by EVA
     report: dict[str, int] = field(default_factory=dict)
     wp_proved: int = 0
     wp_goals: int | None = None
@@ -67,7 +70,7 @@ class EvaResult:
     @property
     def ok(self) -> bool:
         return (not self.alarms and self.summary_alarms == 0 and self.entry_points_seen and not self.unreached
-                and self.clean_run and bool(self.report) and not self.report_problems
+                and self.clean_run and self.dead_functions == 0 and bool(self.report) and not self.report_problems
                 and self.wp_goals is not None and self.wp_goals > 0 and self.wp_proved == self.wp_goals)
 
     @property
@@ -116,6 +119,9 @@ def parse_eva(text: str, inlines: set[str]) -> EvaResult:
     summary = text.split("--- Status Report Summary", 1)
     r.report = {kind: int(n) for n, kind in _REPORT.findall(summary[1])} if len(summary) == 2 else {}
     r.clean_run = _NO_WARNINGS in text and _NO_UNDEFINED.search(text) is not None
+    reachable, reached = _REACHABLE.search(text), _REACHED.search(text)
+    if reachable and reached:
+        r.dead_functions = int(reachable[1]) - int(reached[1])
     wp = _WP_GOALS.findall(text)
     if wp:
         r.wp_proved, r.wp_goals = int(wp[-1][0]), int(wp[-1][1])
@@ -155,7 +161,7 @@ def eva_command(root: Path) -> list[str]:
     sources = sorted(core.glob("*.c")) + sorted((core / "gen").glob("*.c"))
     return [frama_c(), f"-cpp-extra-args=-I{core} -I{core / 'gen'}", str(entry), *map(str, sources),
             "-eva", *read_opts(prove / OPTS), "-eva-msg-key=-initial-state,-final-states",
-            "-then", "-metrics", "-then", "-wp", *read_opts(prove / WP_OPTS), "-then", "-report"]
+            "-then", "-metrics", "-then", "-metrics-eva-cover", "-then", "-wp", *read_opts(prove / WP_OPTS), "-then", "-report"]
 
 
 def run_eva(root: Path, log: Path | None = None) -> EvaResult:
@@ -209,9 +215,12 @@ def run(args: argparse.Namespace) -> int:
     if not r.entry_points_seen:
         print(f"prove: no list of uncalled functions in Frama-C's output ({log})")
     for kind, n in r.report_problems.items():
-        print(f"prove: {n} ACSL {'property' if n == 1 else 'properties'} {kind.lower()} (list: {log})")
+        print(f"prove: ACSL properties {kind.lower()}: {n} (list: {log})")
     if not r.report:
         print(f"prove: no status report in Frama-C's output ({log})")
+    if r.dead_functions != 0:
+        print(f"prove: {r.dead_functions if r.dead_functions is not None else 'an unknown number of'} functions the "
+              f"entry point calls were never reached by EVA (a path made dead hides them; {log})")
     if not r.clean_run:
         print(f"prove: Frama-C warned, or a called function has no body ({log})")
     for goal in r.wp_unproven:
