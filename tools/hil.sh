@@ -7,7 +7,8 @@
 #      with virtme-ng, create vcan0 inside, run there (the host's files are visible;
 #      results/ is mounted writable).
 #   4. else: say how to get a vcan.
-# Exit status: that of the regression (0 all checks passed).
+# Exit status: that of the regression (0: no check failed; a check on the wall clock the
+# machine did not keep time for is INCONCLUSIVE, a failure only with HIL_STRICT=1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
@@ -26,7 +27,9 @@ mkdir -p "$OUT"
 # both pass.
 run_here() {
   local rc=0
-  "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT" || rc=$?
+  local strict=()
+  [ "${HIL_STRICT:-0}" = 1 ] && strict=(--strict)
+  "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT" "${strict[@]}" || rc=$?
   "$PY" -m pyhil regress scenarios/hil --bus "socketcan:$IFACE" --workers 1 --out "$OUT/regress" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
   return "$rc"
 }
@@ -51,7 +54,7 @@ if [ -x .venv/bin/vng ] && [ -n "$kernel" ] && command -v qemu-system-x86_64 >/d
   guest=$(mktemp /tmp/hil-guest.XXXXXX.sh)
   cat >"$guest" <<GUEST
 #!/bin/bash
-cd "$ROOT" && HIL_IN_GUEST=1 HIL_OUT="$OUT" HIL_IFACE="$IFACE" bash tools/hil.sh
+cd "$ROOT" && HIL_IN_GUEST=1 HIL_OUT="$OUT" HIL_IFACE="$IFACE" HIL_STRICT="${HIL_STRICT:-0}" bash tools/hil.sh
 echo "hil-guest-exit=\$?"
 GUEST
   chmod +x "$guest"

@@ -77,14 +77,14 @@ def hil_figures() -> None:
     print(f"lockstep over python-can {bus}, natively: {s['sim_s'] / s['wall_s']:.1f}x real time "
           f"({'vcan0' if has_vcan else 'no vcan on this kernel; the virtual bus instead'})")
     checks = checkout() / "results" / "hil" / "hil_checks.json"
-    if checks.is_file():
-        c = json.loads(checks.read_text())
+    c = json.loads(checks.read_text()) if checks.is_file() else {}
+    if "lockstep" in c and "realtime" in c:
         rt = c["realtime"]
         print(f"last make hil on {c['iface']}: lockstep {c['lockstep']['lockstep_speed_x']}x real time; realtime "
               f"period error p50 {rt['period_err_p50_us']} us, p99 {rt['period_err_p99_us']} us, "
               f"max {rt['period_err_max_us']} us, overruns {rt['overruns']} ({checks})")
     else:
-        print("no make hil results yet: run `make hil` for lockstep speed on vcan and realtime period error")
+        print("no full make hil results yet: run `make hil` for lockstep speed on vcan and realtime period error")
 
 
 def add_arguments(ap) -> None:

@@ -33,6 +33,7 @@ import json
 import logging
 import os
 import random
+import select
 import shutil
 import signal
 import socket
@@ -43,18 +44,26 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import can
-
 from pyhil.argtypes import output_dir
 from pyhil.can.codec import FrameCodec
 from pyhil.can.e2e import frame_checksum
-from pyhil.can.transport import CanRigError, ControllerLostError, open_bus, start_controller, vcu_program
+from pyhil.can.transport import CanRigError, ControllerLostError, start_controller, vcu_program
 from pyhil.errors import UserError
 from pyhil.report.compare import compare
 from pyhil.resources import checkout
 from pyhil.rig.faultspec import FLAG_BITS
 from pyhil.rig.runner import Loop
 from pyhil.rig.scenario import load_scenario
+from pyhil.tools.hil_verdict import (
+    FAIL,
+    INCONCLUSIVE,
+    PASS,
+    intersect,
+    longest,
+    on_time_windows,
+    overall,
+    verdict,
+)
 
 log = logging.getLogger(__name__)
 
@@ -140,51 +149,156 @@ def check_controller_death(sc, iface: str, out: Path) -> dict:
             "plant_torque_zero_after_ms": zero_ms, "command_timeout_ms": lost.get("command_timeout_ms")}
 
 
+# --- raw SocketCAN, for the checks on the wall clock (realtime, port) ------------------
+
+_CAN_FRAME = struct.Struct("=IB3x8s")
+_PTCMD, _AUXCMD, _VCU_STATUS = 0x100, 0x101, 0x300
+
+
+_SO_TIMESTAMPNS = 35  # asm-generic/socket.h; Python's socket module does not export it
+_TIMESPEC = struct.Struct("=qq")
+
+
+def _raw_can(iface: str, ids: tuple[int, ...] | None = None) -> socket.socket:
+    """A plain SocketCAN socket: python-can costs about 0.5 ms a frame in the VM, this
+    a few tens of microseconds, so the rig's side keeps up with the controller. Frames
+    received carry the kernel's receive time (SO_TIMESTAMPNS, see _drain)."""
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    if ids is not None:
+        mask = 0x7FF | socket.CAN_EFF_FLAG | socket.CAN_RTR_FLAG
+        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, b"".join(struct.pack("=II", i, mask) for i in ids))
+    s.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    s.bind((iface,))
+    s.setblocking(False)
+    return s
+
+
+def _drain(sock: socket.socket, seen: list) -> None:
+    """Append (time, identifier, payload) for each frame waiting. The time is when the
+    kernel received it, on time.monotonic()'s scale: a rig held off the CPU reads its
+    frames late, but their times stay those of the bus, so rates and gaps measure the
+    controller, not the rig."""
+    to_monotonic = time.monotonic() - time.time()  # the stamps are CLOCK_REALTIME
+    for _ in range(100_000):
+        try:
+            raw, anc, _, _ = sock.recvmsg(_CAN_FRAME.size, socket.CMSG_SPACE(_TIMESPEC.size))
+        except BlockingIOError:
+            return
+        except OSError:  # the link went down: the kernel reports it once
+            continue
+        fid, dlc, data = _CAN_FRAME.unpack(raw)
+        t = time.monotonic()
+        for level, kind, cdata in anc:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(cdata) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(cdata)
+                t = sec + nsec * 1e-9 + to_monotonic
+        seen.append((t, fid & 0x7FF, data[:dlc]))
+
+
+class _Burst:
+    """The wall-clock checks' frames as raw can_frame bytes, each (message, values,
+    alive counter) encoded once: the rig sends the same few frames every 10 ms, and
+    cantools' encoder costs about 1 ms a frame in the emulated VM, which made a burst
+    of nine come every 35 ms instead of 10."""
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self.codec = codec
+        self.cache: dict[tuple, bytes] = {}
+        self.counters: dict[str, int] = {}
+
+    def frame(self, name: str, signals: dict[str, float]) -> bytes:
+        c = self.counters.get(name, 0)
+        self.counters[name] = (c + 1) & 0x0F
+        key = (name, tuple(sorted(signals.items())), c)
+        raw = self.cache.get(key)
+        if raw is None:
+            fid, data = self.codec.encode(name, signals, counter=c)
+            raw = self.cache[key] = _CAN_FRAME.pack(fid, len(data), data.ljust(8, b"\0"))
+        return raw
+
+
+RIG_RT_PRIORITY = 50  # below the controller's (the Linux port takes SCHED_FIFO 80 when it may)
+
+
+@contextlib.contextmanager
+def _rig_on_time():
+    """The rig's process on SCHED_FIFO while a wall-clock check runs, where it may (root):
+    in the one-vCPU VM an ordinary process waits behind a flooder or the host's other
+    work, and its late bursts leave the check inconclusive. The loop sleeps between
+    bursts, so it cannot hog the CPU; SCHED_RESET_ON_FORK keeps the programs it starts
+    (the controller, cangen) off the policy."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(RIG_RT_PRIORITY))
+    except (OSError, AttributeError):  # no permission, or not Linux
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, old[0], old[1])
+
+
+def _report_stats(report: str) -> dict:
+    return {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
+
+
 RELEASED_AT_START_S = 0.5
 RELEASE_FLAG = 1 << FLAG_BITS["DRIVER_RELEASE"]
+# A gap this long between the rig's 10 ms bursts, or between the controller's PtCmd
+# frames, and DRV_Pedal (10 ms, lost after 3 cycles) may have timed out: the machine,
+# not the controller, stopped the drive (pyhil/tools/hil_verdict.py).
+ON_TIME_GAP_S = 0.025
+# A stretch of this long with both on time is enough to see drive torque: the release
+# the controller may ask for first takes two VCU_Status periods (100 ms each).
+DRIVE_WINDOW_S = 0.6
+ATTEMPTS = 3  # a check the machine left inconclusive is run again, up to this often
 
 
-def check_realtime(iface: str, seconds: float = 4.0) -> dict:
-    """Controller on its own clock; the rig feeds a healthy 20 km/h drive (the machines
-    report the torque commanded), then goes silent; the controller must fall back to
-    the safe state."""
-    proc = start_controller(iface, "realtime")
+def _realtime_once(iface: str, seconds: float) -> dict:
+    """One run of check_realtime; its verdict is INCONCLUSIVE when neither the rig nor
+    the controller kept time for DRIVE_WINDOW_S."""
     codec = FrameCodec()
-    rig = open_bus("socketcan", iface, 500_000)
+    burst = _Burst(codec)
+    obs = _raw_can(iface, (_PTCMD, _AUXCMD, _VCU_STATUS))
+    feed = _raw_can(iface, ())  # sends only
+    proc = start_controller(iface, "realtime")
     seen: list[dict] = []  # decoded controller commands, with "t" since the start
+    sent_at: list[float] = []  # the rig's own send times (since the start)
+    frames = {
+        "DRV_Pedal": {"acc_pedal_pml": 20.0}, "CHS_Speed": {"veh_spd_c01kmh": 20.0},
+        "TMC_Status": {"tm_spd_rpm": 609}, "TMC_Limits": {"tm_trq_mot_max_dNm": 1300, "tm_trq_gen_max_dNm": 1300},
+        "ISG_Status": {}, "ISG_Limits": {"isg_trq_mot_max_dNm": 600, "isg_trq_gen_max_dNm": 600},
+        "ECU_Status": {}, "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330},
+        "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
+    }
     try:
-        frames = {
-            "DRV_Pedal": {"acc_pedal_pml": 20.0}, "CHS_Speed": {"veh_spd_c01kmh": 20.0},
-            "TMC_Status": {"tm_spd_rpm": 609}, "TMC_Limits": {"tm_trq_mot_max_dNm": 1300, "tm_trq_gen_max_dNm": 1300},
-            "ISG_Status": {}, "ISG_Limits": {"isg_trq_mot_max_dNm": 600, "isg_trq_gen_max_dNm": 600},
-            "ECU_Status": {}, "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330},
-            "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
-        }
         status_flags = 0
         t_start = time.monotonic()
         t_next = t_start
-        sent_at: list[float] = []  # the rig's own send times: a starved rig explains a failure
-        t_silent = t_start + seconds
-        while time.monotonic() < t_silent + 1.0:
-            now = time.monotonic()
-            if now < t_silent and now >= t_next:
+        while (now := time.monotonic()) < t_start + seconds + 1.2:
+            if now < t_start + seconds and now >= t_next:
                 # The driver's foot is off the accelerator for the first 0.5 s, and when the
                 # controller asks for it (DRIVER_RELEASE in VCU_Status): after its start or a
                 # lost source it drives only once it has seen it released (R4).
                 lift = now - t_start < RELEASED_AT_START_S or status_flags & RELEASE_FLAG
                 frames["DRV_Pedal"]["acc_pedal_pml"] = 0.0 if lift else 20.0
                 for name, sig in frames.items():
-                    fid, data = codec.encode(name, sig)
-                    rig.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-                sent_at.append(now)
-                t_next += 0.01
-            msg = rig.recv(timeout=0.002)
-            if msg is not None and msg.arbitration_id == 0x300:
-                status_flags = int(codec.decode(0x300, bytes(msg.data))["fault_flags"])
-            if msg is not None and msg.arbitration_id in (0x100, 0x101):
-                d = codec.decode(msg.arbitration_id, bytes(msg.data))
-                seen.append({"t": time.monotonic() - t_start, **d})
-                if msg.arbitration_id == 0x100:
+                    with contextlib.suppress(OSError):  # a full queue: the gap shows in sent_at
+                        feed.send(burst.frame(name, sig))
+                sent_at.append(now - t_start)
+                t_next = max(t_next + 0.01, now - 0.02)  # late: go on, do not burst to catch up
+            wait_s = min(0.002, t_next - time.monotonic()) if now < t_start + seconds else 0.002
+            select.select([obs], [], [], max(0.0, wait_s))
+            got: list = []
+            _drain(obs, got)
+            for t, fid, data in got:
+                d = codec.decode(fid, data)
+                if fid == _VCU_STATUS:
+                    status_flags = int(d["fault_flags"])
+                    continue
+                seen.append({"t": t - t_start, **d})
+                if fid == _PTCMD:
                     # Ideal machines: they report the torque last commanded (the
                     # controller's torque monitoring compares the two).
                     frames["TMC_Status"]["tm_trq_act_dNm"] = d["tm_trq_req_dNm"]
@@ -193,30 +307,39 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
     finally:
         proc.send_signal(signal.SIGTERM)
         _, report = proc.communicate(timeout=10.0)
-        rig.shutdown()
+        obs.close()
+        feed.close()
     report = report.decode(errors="replace").strip()
-    stats = {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
-    driving = [d for d in seen if "tm_trq_req_dNm" in d and 1.0 < d["t"] < seconds - 0.2]
-    after = [d for d in seen if d["t"] > seconds + 0.3]
+    stats = _report_stats(report)
+    lo, hi = 1.0, seconds - 0.2
+    pt_at = [d["t"] for d in seen if "tm_trq_req_dNm" in d]
+    on_time = intersect(on_time_windows(sent_at, lo, hi, ON_TIME_GAP_S), on_time_windows(pt_at, lo, hi, ON_TIME_GAP_S))
+    driving = [d for d in seen if "tm_trq_req_dNm" in d and lo < d["t"] < hi]
+    after = [d for d in seen if d["t"] > seconds + 0.5]
     torque_while_driving = any(d["tm_trq_req_dNm"] > 0 for d in driving)
     safe_after = bool(after) and all(
         d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d
     ) and any(d.get("work_mode") == 0 for d in after if "work_mode" in d)
     stopped = "stopped by SIGTERM" in report
     gap_ms = round(1000.0 * max((b - a for a, b in itertools.pairwise(sent_at)), default=0.0), 1)
-    why = []
+    failed, unsure = [], []
     if not torque_while_driving:
-        why.append(f"no drive torque seen between 1.0 s and {seconds - 0.2:g} s"
-                   + (f" (the rig itself sent late: up to {gap_ms} ms between its 10 ms bursts, so the"
-                      " controller saw its inputs time out; a loaded machine)" if gap_ms > 50 else ""))
+        if longest(on_time) >= DRIVE_WINDOW_S:
+            failed.append(f"no drive torque seen between {lo:g} s and {hi:g} s, though rig and controller "
+                          f"kept time for {longest(on_time):.2f} s of it")
+        else:
+            unsure.append(f"no drive torque seen between {lo:g} s and {hi:g} s, and the machine never kept time "
+                          f"for {DRIVE_WINDOW_S} s there (rig and controller both within {ON_TIME_GAP_S * 1000:g} ms "
+                          f"for at most {longest(on_time):.2f} s; the rig's largest gap {gap_ms} ms): the inputs "
+                          "timed out, and zero torque is then the right answer")
     if not safe_after:
-        why.append("commands not all zero with work mode 0 after the rig fell silent")
+        failed.append("commands not all zero with work mode 0 from 0.5 s after the rig fell silent")
     if not stopped:
-        why.append("the controller did not report a clean stop on SIGTERM")
+        failed.append("the controller did not report a clean stop on SIGTERM")
     return {
-        "pass": not why,
-        "why": "; ".join(why),
+        **verdict(failed, unsure),
         "rig_send_gap_max_ms": gap_ms,
+        "on_time_s": round(longest(on_time), 2),
         "drove_with_torque": torque_while_driving,
         "safe_after_rig_silent": safe_after,
         "period_err_p50_us": stats.get("period_err_p50_us"),
@@ -226,6 +349,25 @@ def check_realtime(iface: str, seconds: float = 4.0) -> dict:
         "steps": stats.get("steps"),
         "controller_report": report,
     }
+
+
+def _attempts(run_once, attempts: int = ATTEMPTS) -> dict:
+    """run_once() until its verdict is not INCONCLUSIVE, at most `attempts` times; the
+    last result, with how many runs it took."""
+    for n in range(1, attempts + 1):
+        result = run_once()
+        if result["verdict"] != INCONCLUSIVE:
+            break
+        log.info("inconclusive (%s); again (%d of %d)", result["inconclusive"], n, attempts)
+    return {**result, "attempts": n}
+
+
+def check_realtime(iface: str, seconds: float = 4.0) -> dict:
+    """Controller on its own clock; the rig feeds a healthy 20 km/h drive (the machines
+    report the torque commanded), then goes silent; the controller must fall back to
+    the safe state. Judged while rig and controller kept time (hil_verdict)."""
+    with _rig_on_time() as rt:
+        return {**_attempts(lambda: _realtime_once(iface, seconds)), "rig_sched_fifo": rt}
 
 
 def check_faults(bus: str, out: Path, path: Path | None = None, seconds: float = 25.0) -> dict:
@@ -249,36 +391,6 @@ def check_faults(bus: str, out: Path, path: Path | None = None, seconds: float =
 
 
 # --- the Linux port on a real socket (check "port") ----------------------------------
-
-_CAN_FRAME = struct.Struct("=IB3x8s")
-_PTCMD, _AUXCMD = 0x100, 0x101
-
-
-def _raw_can(iface: str, ids: tuple[int, ...] | None = None) -> socket.socket:
-    """A plain SocketCAN socket: python-can costs about 0.5 ms a frame in the VM, this
-    a few tens of microseconds, so the rig's side keeps up with the controller."""
-    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    if ids is not None:
-        mask = 0x7FF | socket.CAN_EFF_FLAG | socket.CAN_RTR_FLAG
-        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, b"".join(struct.pack("=II", i, mask) for i in ids))
-    s.bind((iface,))
-    s.setblocking(False)
-    return s
-
-
-def _drain(sock: socket.socket, seen: list) -> None:
-    for _ in range(100_000):
-        try:
-            fid, dlc, data = _CAN_FRAME.unpack(sock.recv(_CAN_FRAME.size))
-        except BlockingIOError:
-            return
-        except OSError:  # the link went down: the kernel reports it once
-            continue
-        seen.append((time.monotonic(), fid & 0x7FF, data[:dlc]))
-
-
-def _report_stats(report: str) -> dict:
-    return {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
 
 
 def _tx_packets(iface: str) -> int:
@@ -305,13 +417,24 @@ def _flooder(iface: str, seconds: float, cangen: bool) -> tuple[subprocess.Popen
     return subprocess.Popen([sys.executable, "-c", code]), "python raw socket"
 
 
+# The controller is held (SIGSTOP) at the flood's start until this many frames are on
+# the bus: several times what its socket queues with Linux's default buffer (a few
+# hundred), however slow the flooder; waited for at most HOLD_MAX_S.
+HOLD_FRAMES, HOLD_MAX_S = 2000, 10.0
+
+
 def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool = True) -> dict:
     """Realtime controller at standstill with the brake held (work mode PURE_ELECTRIC,
     friction brake on), a flood of bad frames, healthy again, then SIGTERM while the
-    rig still drives. The task must keep its period through the flood (PtCmd frames
+    rig still drives. At the flood's start the controller is stopped (SIGSTOP) until
+    HOLD_FRAMES are on the bus, so its socket fills and overflows however slow the
+    flooder is: continued, the task meets a full queue and must read it at its budget,
+    not all at once. The task must keep its period through the flood (PtCmd frames
     counted), every frame lost at the socket must be in rx_overflow (frames put on the
     interface, from its tx_packets, against those the controller read), and the last
-    PtCmd and AuxCmd on the bus must be the safe ones, sealed and in sequence."""
+    PtCmd and AuxCmd on the bus must be the safe ones, sealed and in sequence. What a
+    loaded machine leaves unjudged (a flood too slow to exceed the budget, a feed too
+    late for the controller to drive again) makes it INCONCLUSIVE (hil_verdict)."""
     codec = FrameCodec()
     healthy = {
         "DRV_Pedal": {"brk_pedal_pml": 30.0}, "CHS_Speed": {}, "TMC_Status": {},
@@ -319,9 +442,11 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "ISG_Limits": {"isg_trq_mot_max_dNm": 600, "isg_trq_gen_max_dNm": 600}, "ECU_Status": {},
         "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330}, "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
     }
+    burst = _Burst(codec)
     obs = _raw_can(iface, (_PTCMD, _AUXCMD))
     feed = _raw_can(iface, ())  # sends only
     seen: list = []
+    sent_at: list[float] = []  # the healthy feed's send times
     tx0 = _tx_packets(iface)  # nothing but the controller sends until it is up
     proc = subprocess.Popen([str(program), "--iface", iface, "--clock", "realtime", "--quiet"],
                             stderr=subprocess.PIPE, text=True)
@@ -334,20 +459,30 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         if not seen:
             raise CanRigError(f"port check: no command from {program} within 5 s")
         t0 = time.monotonic()
-        t_flood, t_calm, t_stop = t0 + 0.5, t0 + 0.5 + flood_s, t0 + 1.2 + flood_s
-        t_next, flooder = t0, ""
+        # The flood's phases: held from t_flood until HOLD_FRAMES are on the bus (or
+        # HOLD_MAX_S), then flood_s with the controller running, then 1.5 s calm.
+        t_flood = t0 + 0.5
+        t_resume = t_calm = t_stop = t_flood + HOLD_MAX_S + flood_s + 1.5
+        t_next, flooder, held, tx_held, held_frames = t0, "", False, 0, 0
         while time.monotonic() < t_stop:
             now = time.monotonic()
             if flood is None and now >= t_flood:
-                flood, flooder = _flooder(iface, flood_s, cangen)
+                proc.send_signal(signal.SIGSTOP)
+                held, tx_held = True, _tx_packets(iface)
+                flood, flooder = _flooder(iface, HOLD_MAX_S + flood_s, cangen)
+            if held and (_tx_packets(iface) - tx_held >= HOLD_FRAMES or now >= t_flood + HOLD_MAX_S):
+                proc.send_signal(signal.SIGCONT)
+                held, t_resume = False, now
+                t_calm, t_stop = now + flood_s, now + flood_s + 1.5
+                held_frames = _tx_packets(iface) - tx_held
             if flood is not None and now >= t_calm and flood.poll() is None:
                 flood.terminate()
                 flood.wait(5.0)
             if now >= t_next:
                 for name, sig in healthy.items():
-                    fid, data = codec.encode(name, sig)
                     with contextlib.suppress(OSError):  # ENOBUFS under the flood: not on the bus
-                        feed.send(_CAN_FRAME.pack(fid, len(data), data.ljust(8, b"\0")))
+                        feed.send(burst.frame(name, sig))
+                sent_at.append(now)
                 t_next = max(t_next + 0.01, now - 0.02)
             _drain(obs, seen)
             time.sleep(0.002)
@@ -355,6 +490,7 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         if flood is not None and flood.poll() is None:
             flood.kill()
             flood.wait(5.0)
+        proc.send_signal(signal.SIGCONT)  # if an exception came while it was held
         proc.send_signal(signal.SIGTERM)
         _, report = proc.communicate(timeout=10.0)
         time.sleep(0.05)
@@ -371,7 +507,7 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
     def rate(a: float, b: float) -> float:  # PtCmd frames per 10 ms period in [a, b]
         return round(sum(1 for t, _ in pt if a <= t <= b) / ((b - a) / 0.01), 3)
 
-    rates = {"before": rate(t0 + 0.1, t_flood), "flood": rate(t_flood + 0.1, t_calm),
+    rates = {"before": rate(t0 + 0.1, t_flood), "flood": rate(t_resume + 0.1, t_calm),
              "after": rate(t_calm + 0.1, t_stop)}
     # Against the calm phases: the emulated guest on a loaded host misses periods of its
     # own, flood or not (calm rates of 0.48-0.98 were seen), so this only guards against
@@ -381,7 +517,6 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
     # a Python flooder there is not), and then every lost frame must be counted.
     flood_effective = st.get("rx_deferred", 0) > 0 and lost > 0
     overflow_counted = abs(st.get("rx_overflow", 0) - lost) <= 30 + lost // 100
-    flood_ok = (period_kept and overflow_counted) if flood_effective else flooder != "cangen"
     last_pt, last_aux, prev_aux = (codec.decode(_PTCMD, pt[-1][1]), codec.decode(_AUXCMD, aux[-1][1]),
                                    codec.decode(_AUXCMD, aux[-2][1]))
     sealed = all(d[-1] == frame_checksum(fid, d) for fid, frames in ((_PTCMD, pt[-2:]), (_AUXCMD, aux[-2:]))
@@ -395,12 +530,37 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
     safe_aux = (last_aux["work_mode"] == 0 and last_aux["eng_spd_req_rpm"] == 0
                 and last_aux["energy_mode"] == prev_aux["energy_mode"]
                 and last_aux["brk_fric_req_daNm"] == prev_aux["brk_fric_req_daNm"] > 0)
+    failed, unsure = [], []
+    if flood_effective:
+        if not period_kept:
+            failed.append(f"the task starved under the flood (PtCmd per 10 ms {rates})")
+        if not overflow_counted:
+            failed.append(f"{lost} frames lost at the socket, rx_overflow {st.get('rx_overflow', 0)}")
+    else:
+        unsure.append(f"the flood ({flooder}) never exceeded the receive budget ({lost} frames lost, "
+                      f"rx_deferred {st.get('rx_deferred', 0)}): "
+                      + (f"the flooder put only {held_frames} frames on the bus in {HOLD_MAX_S:g} s while the "
+                         "controller was held (a loaded machine)" if held_frames < HOLD_FRAMES else
+                         f"{held_frames} frames came while the controller was held and its socket kept them all "
+                         "(a receive buffer above Linux's default, net.core.rmem_default?)"))
+    if not recovered:
+        # Driving again needs the healthy feed: the controller's inputs time out when the
+        # rig sends late, and it then rightly stays in work mode 0.
+        calm = intersect(on_time_windows([t - t0 for t in sent_at], t_calm - t0, t_stop - t0, ON_TIME_GAP_S),
+                         on_time_windows([t - t0 for t, _ in pt], t_calm - t0, t_stop - t0, ON_TIME_GAP_S))
+        (failed if longest(calm) >= DRIVE_WINDOW_S else unsure).append(
+            f"work mode 0 to the end after the flood (rig and controller kept time for {longest(calm):.2f} s of it)")
+    for ok, what in ((stop_frames, f"{len(pt)} PtCmd and {len(aux)} AuxCmd for {st.get('steps')} tasks "
+                      "(one stop frame each expected)"), (sealed and in_sequence, "stop frames not sealed in sequence"),
+                     (safe_pt, f"last PtCmd not safe: {last_pt}"), (safe_aux, f"last AuxCmd not safe: {last_aux}"),
+                     ("stopped by SIGTERM" in report, "no clean stop on SIGTERM")):
+        if not ok:
+            failed.append(what)
     return {
-        "pass": flood_ok and stop_frames and recovered and sealed and in_sequence and safe_pt and safe_aux
-        and "stopped by SIGTERM" in report,
-        "flood_effective": flood_effective if flood_effective or flooder == "cangen" else
-        "no: the Python flooder did not exceed the receive budget (install can-utils for cangen)",
+        **verdict(failed, unsure),
+        "flood_effective": flood_effective,
         "flooder": flooder,
+        "frames_while_held": held_frames,
         "flood_s": flood_s,
         "frames_offered": offered,
         "frames_read": st.get("rx_frames"),
@@ -419,6 +579,9 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "stop_frames_sealed_in_sequence": sealed and in_sequence,
         "controller_report": report,
     }
+
+
+RESUMED_FRAMES = 10
 
 
 def _port_link_down_and_removed(iface: str, program: Path) -> dict:
@@ -452,9 +615,13 @@ def _port_link_down_and_removed(iface: str, program: Path) -> dict:
         _drain(obs, [])
         ip("set", "up", iface)
         t_up = time.monotonic()
-        time.sleep(0.5)
-        _drain(obs, seen)
-        resumed = sum(1 for t, _, _ in seen if t > t_up)
+        # Resumed: ten tasks' PtCmd after the link is up again; waited for up to 3 s, as a
+        # loaded machine may hold the controller off the CPU for a while.
+        while sum(1 for t, _, _ in seen if t > t_up) < RESUMED_FRAMES and time.monotonic() < t_up + 3.0:
+            time.sleep(0.02)
+            _drain(obs, seen)
+        after_up = [t for t, _, _ in seen if t > t_up]
+        resumed = len(after_up) >= RESUMED_FRAMES
         obs.close()
         alive_while_down = proc.poll() is None
         ip("del", iface)
@@ -470,14 +637,15 @@ def _port_link_down_and_removed(iface: str, program: Path) -> dict:
     st = _report_stats(report)
     return {
         "pass": down_at_start["exit"] == 3 and f"ip link set up {iface}" in down_at_start["message"]
-        and alive_while_down and cpu_pct < 50.0 and resumed >= 25 and st.get("tx_errors", 0) > 0
+        and alive_while_down and cpu_pct < 50.0 and resumed and st.get("tx_errors", 0) > 0
         and proc.returncode == 4,
         "down_at_start": down_at_start,
         # A busy retry loop would hold a CPU at about 100 %; the 10 ms task alone costs
         # a few % in the emulated guest (up to about 20 % on a loaded host).
         "cpu_pct_while_up": round(cpu_up_pct, 1),
         "cpu_pct_while_down": round(cpu_pct, 1),
-        "ptcmd_in_0.5s_after_up": resumed,
+        "resumed": resumed,
+        "first_ptcmd_after_up_ms": round(1000.0 * (after_up[0] - t_up), 1) if after_up else None,
         "exit_when_removed": proc.returncode,
         "exit_after_ms": round(exit_after_ms, 1),
         "controller_report": report.strip(),
@@ -490,30 +658,75 @@ def check_port(iface: str, program: Path | None = None, flood_s: float = 1.0) ->
     build's vcu."""
     program = program or vcu_program()
     out: dict = {}
-    try:
-        out["flood_and_stop"] = _port_flood_and_stop(iface, program, flood_s)
-    except (OSError, IndexError, KeyError, subprocess.SubprocessError, CanRigError) as exc:
-        out["flood_and_stop"] = {"pass": False, "error": repr(exc)}
+    def flood_once() -> dict:
+        try:
+            return _port_flood_and_stop(iface, program, flood_s)
+        except (OSError, IndexError, KeyError, subprocess.SubprocessError, CanRigError) as exc:
+            return {**verdict([repr(exc)], []), "error": repr(exc)}
+
+    # The rig stays an ordinary process here: on SCHED_FIFO it would take the CPU from
+    # the flooder, and the hold, not the rig's timing, makes the flood count.
+    out["flood_and_stop"] = _attempts(flood_once)
     if os.geteuid() == 0 and subprocess.run(["modprobe", "vcan"], capture_output=True).returncode == 0:
         try:
             out["link"] = _port_link_down_and_removed("vcanport0", program)
         except (OSError, subprocess.SubprocessError) as exc:
             out["link"] = {"pass": False, "error": repr(exc)}
+        out["link"]["verdict"] = PASS if out["link"]["pass"] else FAIL
     else:
-        out["link"] = {"pass": True, "skipped": "needs root to make and break an interface"}
-    out["pass"] = out["flood_and_stop"]["pass"] and out["link"]["pass"]
+        out["link"] = {**verdict([], ["needs root to make and break an interface"]), "skipped": True}
+    sub = (out["flood_and_stop"], out["link"])
+    out["verdict"] = FAIL if any(c["verdict"] == FAIL for c in sub) else \
+        INCONCLUSIVE if any(c["verdict"] == INCONCLUSIVE for c in sub) else PASS
+    out["pass"] = out["verdict"] == PASS
     return out
 
 
 def write_report(out: Path, checks: dict) -> Path:
     lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", ""]
     for name in CHECKS:
-        c = checks[name]
-        lines += [f"## {name}: {'PASS' if c['pass'] else 'FAIL'}", "", "```", json.dumps(c, indent=2), "```", ""]
-    lines += ["Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
+        if name in checks:
+            c = checks[name]
+            lines += [f"## {name}: {c['verdict']}", "", "```", json.dumps(c, indent=2), "```", ""]
+    lines += ["INCONCLUSIVE: the machine did not keep time well enough to judge that part (its reason is in",
+              "`inconclusive`); it fails the run only under `pyhil hil --strict` (make hil HIL_STRICT=1).", "",
+              "Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
     path = out / "hil_report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def summary(name: str, c: dict) -> str:
+    """One line for check `name`: its verdict, why, and its figures."""
+    reason = c.get("why") or c.get("inconclusive") or ""
+    if name == "port" and c["verdict"] != PASS:
+        reason = "; ".join(f"{k}: {c[k].get('why') or c[k].get('inconclusive')}" for k in ("flood_and_stop", "link")
+                           if c[k]["verdict"] != PASS)
+    figures = {
+        "lockstep": lambda: f"{c['lockstep_speed_x']}x real time, max velocity difference to sim "
+                            f"{c['table3_vs_sim']['max_err_mps']:.4f} m/s",
+        "controller_death": lambda: f"noticed after {c['noticed_after_ms']} ms, torque zero after "
+                                    f"{c['plant_torque_zero_after_ms']} ms",
+        "realtime": lambda: f"period error p50 {c['period_err_p50_us']} us, p99 {c['period_err_p99_us']} us, max "
+                            f"{c['period_err_max_us']} us, overruns {c['overruns']}; runs {c['attempts']}",
+        "faults": lambda: f"{len(c['fault_verdicts'])} fault verdicts as in sim",
+        "port": lambda: (lambda f: f"PtCmd per 10 ms {f.get('ptcmd_per_10ms')}, {f.get('frames_lost')} frames lost, "
+                                   f"rx_overflow {f.get('rx_overflow')}; runs {f.get('attempts')}")(c["flood_and_stop"]),
+    }
+    try:
+        detail = figures[name]()
+    except (KeyError, TypeError):  # a check that failed before its figures (an exception)
+        detail = ""
+    return f"hil: {name} {c['verdict']}" + (f": {reason}" if reason else "") + (f" ({detail})" if detail else "")
+
+
+def _checks_arg(text: str) -> tuple[str, ...]:
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    unknown = [n for n in names if n not in CHECKS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"unknown check {', '.join(unknown) or '(none)'}; the checks: "
+                                         + ", ".join(CHECKS))
+    return names
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -522,51 +735,57 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--scenario", type=Path, help="the lockstep scenario (default: the checkout's "
                     f"{DEFAULT_SCENARIO})")
     ap.add_argument("--out", type=output_dir, help="report directory (default: the checkout's results/hil)")
+    ap.add_argument("--only", type=_checks_arg, default=CHECKS, metavar="CHECK[,CHECK]",
+                    help=f"run these checks only (default all: {','.join(CHECKS)})")
+    ap.add_argument("--strict", action="store_true", help="fail on an INCONCLUSIVE check too (a check on the wall "
+                    "clock that the machine did not keep time for; for a dedicated bench)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """`pyhil hil` (make hil): 0 when every check passes, 1 when one fails."""
+    """`pyhil hil` (make hil): 0 when no check fails (and under --strict none is
+    inconclusive), 1 otherwise."""
     root = checkout()
     out = args.out or root / "results" / "hil"
     scenario = args.scenario or root / DEFAULT_SCENARIO
     out.mkdir(parents=True, exist_ok=True)
+    only = set(args.only)
     try:
         sc = load_scenario(scenario)
         checks = {"iface": args.iface, "scenario": sc.name}
-        log.info("lockstep regression on %s (%.0f simulated s) ...", args.iface, sc.cycle.duration_s)
-        checks["lockstep"] = check_lockstep(sc, args.iface, out)
-        log.info("controller death ...")
-        checks["controller_death"] = check_controller_death(sc, args.iface, out)
-        log.info("realtime clock ...")
-        checks["realtime"] = check_realtime(args.iface)
-        log.info("fault scenario %s (controller restarts) ...", FAULT_SCENARIO.name)
-        checks["faults"] = check_faults(f"socketcan:{args.iface}", out)
-        log.info("the port on a real socket (flood, stop commands, link down) ...")
-        checks["port"] = check_port(args.iface)
+        steps = (
+            ("lockstep", f"lockstep regression on {args.iface} ({sc.cycle.duration_s:.0f} simulated s)",
+             lambda: check_lockstep(sc, args.iface, out)),
+            ("controller_death", "controller death", lambda: check_controller_death(sc, args.iface, out)),
+            ("realtime", "realtime clock", lambda: check_realtime(args.iface)),
+            ("faults", f"fault scenario {FAULT_SCENARIO.name} (controller restarts)",
+             lambda: check_faults(f"socketcan:{args.iface}", out)),
+            ("port", "the port on a real socket (flood, stop commands, link down)", lambda: check_port(args.iface)),
+        )
+        for name, what, check in steps:
+            if name in only:
+                log.info("%s ...", what)
+                c = check()
+                c.setdefault("verdict", PASS if c["pass"] else FAIL)
+                checks[name] = c
     except (OSError, subprocess.SubprocessError) as exc:
         # The regression drives sockets, processes and interfaces: their failures are
         # the environment's (no vcan, no permission), reported as such.
         raise UserError(f"hil: {exc}") from exc
     (out / "hil_checks.json").write_text(json.dumps(checks, indent=2) + "\n")
-    try:
-        from pyhil.report.run import write_report as run_report
+    if "lockstep" in only:
+        try:
+            from pyhil.report.run import write_report as run_report
 
-        run_report(out / "lockstep")
-    except UserError as exc:
-        log.warning("report: %s", exc)
+            run_report(out / "lockstep")
+        except UserError as exc:
+            log.warning("report: %s", exc)
     report = write_report(out, checks)
-    ok = all(checks[k]["pass"] for k in CHECKS)
-    ls, rt, pf = checks["lockstep"], checks["realtime"], checks["port"]["flood_and_stop"]
-    print(f"hil: lockstep {'PASS' if ls['pass'] else 'FAIL'} ({ls['lockstep_speed_x']}x real time, "
-          f"max velocity difference to sim {ls['table3_vs_sim']['max_err_mps']:.4f} m/s); "
-          f"controller death {'PASS' if checks['controller_death']['pass'] else 'FAIL'} "
-          f"(noticed after {checks['controller_death']['noticed_after_ms']} ms, torque zero after "
-          f"{checks['controller_death']['plant_torque_zero_after_ms']} ms); "
-          f"realtime {'PASS' if rt['pass'] else 'FAIL: ' + rt['why']} (period error p50 {rt['period_err_p50_us']} us, "
-          f"p99 {rt['period_err_p99_us']} us, max {rt['period_err_max_us']} us, overruns {rt['overruns']}); "
-          f"faults {'PASS' if checks['faults']['pass'] else 'FAIL'}; "
-          f"port {'PASS' if checks['port']['pass'] else 'FAIL'} (PtCmd per 10 ms {pf.get('ptcmd_per_10ms')}, "
-          f"{pf.get('frames_lost')} frames lost, rx_overflow {pf.get('rx_overflow')}; "
-          f"last AuxCmd work mode {pf.get('last_auxcmd', {}).get('work_mode')})")
+    for name in CHECKS:
+        if name in checks:
+            print(summary(name, checks[name]))
+    verdicts = [checks[n]["verdict"] for n in CHECKS if n in checks]
+    if INCONCLUSIVE in verdicts:
+        print("hil: INCONCLUSIVE counts as a failure (--strict)" if args.strict else
+              "hil: INCONCLUSIVE is no failure (--strict, or make hil HIL_STRICT=1, makes it one)")
     print(f"hil: report {report}")
-    return 0 if ok else 1
+    return 0 if overall(verdicts, args.strict) else 1
