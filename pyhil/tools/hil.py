@@ -531,7 +531,11 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
                 and last_aux["energy_mode"] == prev_aux["energy_mode"]
                 and last_aux["brk_fric_req_daNm"] == prev_aux["brk_fric_req_daNm"] > 0)
     failed, unsure = [], []
-    if flood_effective:
+    if lost > 30:  # beyond the count's slack (frames in flight at the stop)
+        # Frames lost while the controller was held: its queue held far more than the
+        # 64-frame budget, so a task that never deferred read past its budget.
+        if st.get("rx_deferred", 0) == 0:
+            failed.append(f"{lost} frames lost but no tick ended at the receive budget (rx_deferred 0)")
         if not period_kept:
             failed.append(f"the task starved under the flood (PtCmd per 10 ms {rates})")
         if not overflow_counted:
