@@ -103,8 +103,8 @@ fuzz: setup ## libFuzzer on frames + 10 ms task, on the calibration, and on the 
 	@FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_RUNS=$(FUZZ_RUNS) FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  FUZZ_LEAN=$(FUZZ_LEAN) firmware/fuzz/run.sh
 
-fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M executions, lean build, nice 19, corpora in build/fuzz-long (hours)
-	@FUZZ_OUT=build/fuzz-long FUZZ_RUNS=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
+fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M clean executions on the current sources, resumable (build/fuzz-long/ledger.tsv), lean build, nice 19 (hours)
+	@FUZZ_OUT=build/fuzz-long FUZZ_GOAL=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  nice -n 19 firmware/fuzz/run.sh
 
 prove: setup ## Frama-C over the core: EVA 0 alarms for any calls, calibration, frames (firmware/prove/eva_main.c); WP proves the contracts of wp.opts

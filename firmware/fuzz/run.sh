@@ -5,6 +5,9 @@
 #
 #   FUZZ_SECONDS=60   time per harness (default)
 #   FUZZ_RUNS=N       a number of executions per harness instead of a time
+#   FUZZ_GOAL=N       executions per harness to reach on these sources, counting the
+#                     clean runs already in $FUZZ_OUT/ledger.tsv: a long run resumed
+#                     adds up (a harness already there is skipped)
 #   FUZZ_MAX_SECONDS  with FUZZ_RUNS: stop at this time even if the runs are not done
 #   FUZZ_LEAN=1       the core without comparison tracing: about 1.8x the executions
 #                     per second of fuzz_frames, for long runs (build.mk)
@@ -22,6 +25,7 @@ cd "$(dirname "$0")/../.."
 
 FUZZ_SECONDS=${FUZZ_SECONDS:-60}
 FUZZ_RUNS=${FUZZ_RUNS:-}
+FUZZ_GOAL=${FUZZ_GOAL:-}
 FUZZ_MAX_SECONDS=${FUZZ_MAX_SECONDS:-}
 FUZZ_FORK=${FUZZ_FORK:-}
 export FUZZ_WAIVE=${FUZZ_WAIVE:-}
@@ -33,7 +37,7 @@ case "$CC" in *clang*) ;; *) CC=clang ;; esac # libFuzzer is clang's
 command -v "$CC" >/dev/null || { echo "fuzz: $CC missing: apt-get install clang (tools/setup.sh)" >&2; exit 1; }
 
 # Users type these on the command line: say what is wrong before building anything.
-for v in FUZZ_SECONDS FUZZ_RUNS FUZZ_MAX_SECONDS; do
+for v in FUZZ_SECONDS FUZZ_RUNS FUZZ_MAX_SECONDS FUZZ_GOAL; do
   case "${!v}" in '' | *[!0-9]*) [ -z "${!v}" ] || { echo "fuzz: $v=${!v}: a whole number is expected" >&2; exit 2; } ;; esac
   # 0 would mean "no limit" to libFuzzer: a run that never ends
   case "${!v}" in 0 | 0*) echo "fuzz: $v=${!v}: at least 1 (0 means no limit to libFuzzer)" >&2; exit 2 ;; esac
@@ -54,6 +58,23 @@ echo "fuzz: self-test (each rule check must catch a deliberate fault; the seeds 
 echo "fuzz: safety self-test (each check of the safety oracle must catch its fault; the seeds must pass clean)"
 "$OUT/fuzz_safety_selftest" "$FUZZ"/seeds/safety/* --findings $(find "$FUZZ/findings" -type f -name 'safety_*' 2>/dev/null | sort)
 
+# The ledger: one line per run that ended clean (finished or interrupted), with a hash
+# of every source the harnesses are built from. Executions add up only on the same
+# hash: any change to the core, the harnesses or their build starts the count again.
+LEDGER="$OUT/ledger.tsv"
+FLAVOUR=full; [ -z "${FUZZ_LEAN:-}" ] || FLAVOUR=lean
+SRC_HASH=$(find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) | LC_ALL=C sort \
+  | xargs cat | sha256sum | cut -c1-16)
+ledger_execs() { # executions of harness $1 on these sources
+  [ -f "$LEDGER" ] || { echo 0; return; }
+  awk -F'\t' -v h="$1" -v s="$SRC_HASH" '$2 == h && $3 == s { n += $5 } END { print n + 0 }' "$LEDGER"
+}
+ledger_add() { # harness, executions, how it ended
+  printf '%s\t%s\t%s\t%s\t%s\t%s\n' "$(date -u +%FT%TZ)" "$1" "$SRC_HASH" "$FLAVOUR" \
+    "$2" "$3" >>"$LEDGER"
+  echo "fuzz: $1: $(ledger_execs "$1") executions clean on these sources (hash $SRC_HASH) in all runs of $LEDGER"
+}
+
 export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:symbolize=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 status=0
@@ -61,14 +82,28 @@ for t in $FUZZ_TARGETS; do
   corpus="$OUT/corpus/$t" artifacts="$OUT/artifacts/$t/" log="$OUT/$t.log"
   mkdir -p "$corpus" "$artifacts"
   case $t in frames) max_len=2048 ;; *) max_len=1024 ;; esac # safety: 44 steps of 23 bytes
-  if [ -n "$FUZZ_RUNS" ]; then
-    limit=(-runs="$FUZZ_RUNS"); what="$FUZZ_RUNS runs"
+  runs=$FUZZ_RUNS
+  if [ -n "$FUZZ_GOAL" ]; then
+    done_execs=$(ledger_execs "$t")
+    if [ "$done_execs" -ge "$FUZZ_GOAL" ]; then
+      echo "fuzz: $t: $done_execs executions already clean on these sources (hash $SRC_HASH): goal $FUZZ_GOAL reached"
+      continue
+    fi
+    runs=$((FUZZ_GOAL - done_execs))
+    echo "fuzz: $t: $done_execs of $FUZZ_GOAL executions done on these sources (hash $SRC_HASH); $runs to go"
+  fi
+  if [ -n "$runs" ]; then
+    limit=(-runs="$runs"); what="$runs runs"
     [ -z "$FUZZ_MAX_SECONDS" ] || { limit+=(-max_total_time="$FUZZ_MAX_SECONDS"); what+=" (at most $FUZZ_MAX_SECONDS s)"; }
   else
     limit=(-max_total_time="$FUZZ_SECONDS"); what="${FUZZ_SECONDS} s"
   fi
   [ -z "$FUZZ_FORK" ] || { limit+=(-fork=1 -ignore_crashes=1); what+=", fork mode"; }
-  before=$(find "$artifacts" -type f | wc -l)
+  # Findings are crash-, leak-, timeout- and oom- files; libFuzzer's slow-unit- files
+  # (an input over 10 s, which a starved machine makes of any) are only reported.
+  findings() { find "$artifacts" -type f ! -name 'slow-unit-*' | wc -l; }
+  before=$(findings)
+  slow_before=$(find "$artifacts" -type f -name 'slow-unit-*' | wc -l)
   touch "$log.start"
   [ -z "${FUZZ_LEAN:-}" ] || what+=", lean build (no comparison tracing)"
   echo "fuzz: $t for $what (corpus $corpus, log $log)${FUZZ_WAIVE:+, waived: $FUZZ_WAIVE}${FUZZ_ONLY:+, only: $FUZZ_ONLY}"
@@ -87,7 +122,8 @@ for t in $FUZZ_TARGETS; do
     cov="$(sed -n 's/^#[0-9]*: cov: \([0-9]*\).*/\1/p' "$log" | tail -1) coverage features,"
   fi
   rate=$(( ${execs:-0} / (secs > 0 ? secs : 1) ))
-  found=$(( $(find "$artifacts" -type f | wc -l) - before ))
+  found=$(( $(findings) - before ))
+  slow=$(( $(find "$artifacts" -type f -name 'slow-unit-*' | wc -l) - slow_before ))
   inputs=$(find "$corpus" -type f | wc -l)
   # (fork mode keeps the children's messages to itself: no count there)
   waived=""
@@ -97,19 +133,22 @@ for t in $FUZZ_TARGETS; do
   if [ "$rc" -eq 72 ] && [ "$found" -eq 0 ] && grep -q 'libFuzzer: run interrupted' "$log"; then
     # libFuzzer's exit code for SIGINT/SIGTERM: stopped, not a finding
     echo "fuzz: $t: interrupted after ${execs:-?} executions in $secs s, 0 crashes, 0 violations so far (corpus $inputs inputs kept)"
+    [ -n "$FUZZ_FORK" ] || ledger_add "$t" "${execs:-0}" interrupted
     exit 130
   elif [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
     status=1
     echo "fuzz: $t: ${execs:-?} executions, FAILED (exit $rc, $found new artifact(s) in $artifacts)"
     grep -m3 -E 'VIOLATION|ERROR: AddressSanitizer|runtime error|ERROR: libFuzzer|SUMMARY' "$log" | sed 's/^/  /' || true
     # The fuzzing build traps on UB without a message: the replay build names it.
-    for a in $(find "$artifacts" -type f -newer "$log.start" | head -5); do
+    for a in $(find "$artifacts" -type f ! -name 'slow-unit-*' -newer "$log.start" | head -5); do
       echo "  reproducer: $a"
       echo "  replay: $OUT/fuzz_${t}_replay $a"
       ("$OUT/fuzz_${t}_replay" "$a" 2>&1; true) 2>/dev/null | grep -m3 -E 'VIOLATION|runtime error|ERROR: AddressSanitizer' | sed 's/^/    /' || true
     done
   else
     echo "fuzz: $t: ${execs:-?} executions in $secs s ($rate/s), 0 crashes, 0 violations, $cov corpus $inputs inputs$waived"
+    [ "$slow" -eq 0 ] || echo "fuzz: $t: $slow input(s) over 10 s (slow-unit- in $artifacts; replay one to see whether it is slow by itself or the machine was starved): not findings"
+    [ -n "$FUZZ_FORK$waived" ] || ledger_add "$t" "${execs:-0}" finished
   fi
 done
 exit $status
