@@ -14,11 +14,17 @@ from pyhil.tools.hil_verdict import (
     FAIL,
     INCONCLUSIVE,
     PASS,
+    SKIPPED,
+    MachineLog,
+    controller_windows,
+    explained_overruns,
     intersect,
     longest,
+    machine_lost_s,
     on_time_windows,
     overall,
     verdict,
+    worst,
 )
 
 
@@ -159,3 +165,115 @@ def test_burst_frames_equal_the_codec_and_count_on():
         want_id, want = ref.encode("DRV_Pedal", sig, counter=k % 16)
         assert (fid, data[:dlc]) == (want_id, want)
         assert data[dlc - 2] >> 4 == k % 16 and data[dlc - 1] == frame_checksum(fid, data[:dlc])
+
+
+def _delays(t_end: float, step: float = 0.002) -> list:
+    """Run-delay samples of a controller that never waits for a CPU."""
+    return [(k * step, 0) for k in range(int(t_end / step) + 1)]
+
+
+def test_machine_lost_counts_stalls_and_run_delay():
+    quiet = MachineLog((), _delays(0.2))
+    assert machine_lost_s(quiet, 0.0, 0.2) == 0.0
+    # A 50 ms stall (the canary woke that late): its overlap with the interval.
+    stalled = MachineLog([(0.05, 0.1)], _delays(0.2))
+    assert machine_lost_s(stalled, 0.0, 0.2) == pytest.approx(0.05)
+    assert machine_lost_s(stalled, 0.08, 0.2) == pytest.approx(0.02)
+    assert machine_lost_s(stalled, 0.1, 0.2) == 0.0
+    # Run delay (runnable, waiting for a CPU) between the samples that bracket it.
+    waited = MachineLog((), [(t, 30_000_000 if t > 0.05 else 0) for t, _ in _delays(0.2)])
+    assert machine_lost_s(waited, 0.0, 0.1) == pytest.approx(0.030)
+    assert machine_lost_s(waited, 0.06, 0.1) == 0.0
+    assert machine_lost_s(MachineLog(), 0.0, 1.0) == 0.0
+
+
+def test_controller_windows_split_only_where_the_machine_explains():
+    pt = [k * 0.01 for k in range(100)]
+    gap = [t for t in pt if not 0.3 < t < 0.36]  # 60 ms silent from 0.30 s
+    # A machine that lost nothing: the silence is the controller's, the window not cut.
+    windows, silent = controller_windows(gap, 0.0, 1.0, 0.025, MachineLog((), _delays(1.0)))
+    assert windows == [(0.0, gap[-1])] and len(silent) == 1
+    assert silent[0][:2] == pytest.approx((0.3, 0.36)) and silent[0][2] == 0.0
+    # The machine stalled for it: the window ends at the gap, no failure.
+    windows, silent = controller_windows(gap, 0.0, 1.0, 0.025, MachineLog([(0.301, 0.359)], _delays(1.0)))
+    assert silent == [] and windows == [(0.0, 0.3), (pytest.approx(0.36), gap[-1])]
+    # A machine that lost only part of it (10 ms of 60) does not excuse the rest.
+    assert len(controller_windows(gap, 0.0, 1.0, 0.025, MachineLog([(0.3, 0.31)], ()))[1]) == 1
+
+
+@given(st.lists(st.floats(0.0, 1.0), max_size=40).map(sorted))
+def test_controller_windows_are_on_time_windows_when_the_machine_explains_all(times):
+    """With a machine stalled all along, the controller's windows are the plain on-time
+    windows and nothing is blamed on it."""
+    windows, silent = controller_windows(times, 0.0, 1.0, 0.025, MachineLog([(-1.0, 2.0)], ()))
+    assert silent == [] and windows == on_time_windows(times, 0.0, 1.0, 0.025)
+
+
+def test_explained_overruns():
+    assert explained_overruns(MachineLog((), _delays(0.5)), 0.01, 0.002) == 0
+    # Stalls of 25 ms and 8 ms: 2 and 1 periods (the 2 ms tolerance); 0.5 ms, none.
+    log = MachineLog([(0.1, 0.125), (0.3, 0.308), (0.4, 0.4005)], ())
+    assert explained_overruns(log, 0.01, 0.002) == 3
+    # A stall and the run delay right after it are one episode: 6 + 5 ms, one period.
+    delays = [(0.2, 0), (0.202, 0), (0.207, 5_000_000), (0.209, 5_000_000)]
+    assert explained_overruns(MachineLog([(0.196, 0.202)], delays), 0.01, 0.0) == 1
+    assert explained_overruns(MachineLog([(0.196, 0.202)], ()), 0.01, 0.0) == 0
+
+
+def test_worst():
+    assert worst([PASS, SKIPPED]) == PASS
+    assert worst([PASS, INCONCLUSIVE, SKIPPED]) == INCONCLUSIVE
+    assert worst([INCONCLUSIVE, FAIL]) == FAIL
+    assert worst([SKIPPED]) == SKIPPED
+    assert overall([PASS, SKIPPED], strict=True)
+
+
+@given(st.lists(st.floats(0.0, 0.05), min_size=1, max_size=200))
+def test_next_burst_never_closer_than_half_a_period(turns):
+    """Whatever the loop's turns (gaps of 0-50 ms), bursts go out on the grid or at
+    least half a period apart."""
+    from pyhil.tools.hil import _next_burst
+
+    now, t_next, sent = 0.0, 0.0, []
+    for dt in turns:
+        now += dt
+        if now >= t_next:
+            sent.append(now)
+            t_next = _next_burst(t_next, now)
+    assert all(b - a >= 0.005 - 1e-9 for a, b in itertools.pairwise(sent))
+
+
+def test_next_burst_keeps_the_grid_on_time():
+    from pyhil.tools.hil import _next_burst
+
+    assert _next_burst(1.0, 1.001) == pytest.approx(1.01)
+    assert _next_burst(1.0, 1.007) == pytest.approx(1.017)
+
+
+def test_attempts_keep_the_earlier_reasons():
+    runs = iter([verdict([], ["late 1"]), verdict([], ["late 2"]), verdict([], [])])
+    r = _attempts(lambda: next(runs))
+    assert r["verdict"] == PASS and r["earlier_inconclusive"] == ["late 1", "late 2"]
+    assert _attempts(lambda: verdict([], ["late"]), attempts=0)["attempts"] == 1
+
+
+def test_a_silence_fails_on_a_quiet_machine_only():
+    """A PtCmd gap the witnesses do not explain is the controller's when the machine was
+    quiet (rig on time, nothing taken); with the rig 100 ms late it is left unjudged."""
+    from pyhil.tools.hil import _judge_timing
+
+    sent = [k * 0.01 for k in range(101)]
+    pt = [t for t in sent if not 0.3 < t < 0.36]  # 60 ms silent
+    quiet = MachineLog((), _delays(1.0))
+    failed, unsure = [], []
+    windows = _judge_timing(sent, pt, quiet, 0.0, 1.0, failed, unsure)
+    assert len(failed) == 1 and failed[0].startswith("no PtCmd for 60 ms from 0.30 s") and unsure == []
+    assert windows == [(0.0, 1.0)]
+    late_rig = [t for t in sent if not 0.5 < t < 0.6]
+    failed, unsure = [], []
+    _judge_timing(late_rig, pt, quiet, 0.0, 1.0, failed, unsure)
+    assert failed == [] and len(unsure) == 1 and unsure[0].endswith("not judged")
+    # Explained by a stall: neither, and the stretch is cut there.
+    failed, unsure = [], []
+    windows = _judge_timing(sent, pt, MachineLog([(0.3, 0.36)], ()), 0.0, 1.0, failed, unsure)
+    assert failed == unsure == [] and len(windows) == 2

@@ -31,6 +31,7 @@ import contextlib
 import itertools
 import json
 import logging
+import math
 import os
 import random
 import select
@@ -58,11 +59,17 @@ from pyhil.tools.hil_verdict import (
     FAIL,
     INCONCLUSIVE,
     PASS,
+    SKIPPED,
+    MachineLog,
+    controller_windows,
+    explained_overruns,
     intersect,
     longest,
+    machine_lost_s,
     on_time_windows,
     overall,
     verdict,
+    worst,
 )
 
 log = logging.getLogger(__name__)
@@ -155,43 +162,84 @@ _CAN_FRAME = struct.Struct("=IB3x8s")
 _PTCMD, _AUXCMD, _VCU_STATUS = 0x100, 0x101, 0x300
 
 
-_SO_TIMESTAMPNS = 35  # asm-generic/socket.h; Python's socket module does not export it
+# asm-generic/socket.h; Python's socket module does not export them
+_SO_TIMESTAMPNS, _SO_RCVBUFFORCE, _SO_RXQ_OVFL = 35, 33, 40
 _TIMESPEC = struct.Struct("=qq")
+_U32 = struct.Struct("=I")
+# The observers' receive buffer: a rig held off the CPU for seconds (seen in the loaded
+# VM) must not lose the controller's frames it counts; about 4000 frames.
+OBS_RCVBUF = 4 << 20
 
 
 def _raw_can(iface: str, ids: tuple[int, ...] | None = None) -> socket.socket:
     """A plain SocketCAN socket: python-can costs about 0.5 ms a frame in the VM, this
     a few tens of microseconds, so the rig's side keeps up with the controller. Frames
-    received carry the kernel's receive time (SO_TIMESTAMPNS, see _drain)."""
+    received carry the kernel's receive time (SO_TIMESTAMPNS) and the socket's count
+    of frames it dropped for a full queue (SO_RXQ_OVFL), see _drain. An observer (ids
+    given) gets a receive buffer of OBS_RCVBUF where it may (root; else the system's
+    maximum)."""
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     if ids is not None:
         mask = 0x7FF | socket.CAN_EFF_FLAG | socket.CAN_RTR_FLAG
         s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, b"".join(struct.pack("=II", i, mask) for i in ids))
+        try:
+            s.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, OBS_RCVBUF)
+        except OSError:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, OBS_RCVBUF)
     s.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    s.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
     s.bind((iface,))
     s.setblocking(False)
     return s
 
 
-def _drain(sock: socket.socket, seen: list) -> None:
+def _realtime_to_monotonic(tries: int = 5) -> float:
+    """time.monotonic() - time.time(), from the pair of readings least far apart: a
+    rig preempted between the two would shift every stamp of a drain by as long (a
+    10 ms shift makes a gap of the controller's frames where there was none)."""
+    best = (math.inf, 0.0)
+    for _ in range(tries):
+        m1 = time.monotonic()
+        r = time.time()
+        m2 = time.monotonic()
+        best = min(best, (m2 - m1, (m1 + m2) / 2 - r))
+    return best[1]
+
+
+# A kernel stamp this far before its reading is not believed (see _drain).
+STAMP_MAX_AGE_S = 2.0
+
+
+def _drain(sock: socket.socket, seen: list, counts: dict[str, int] | None = None) -> None:
     """Append (time, identifier, payload) for each frame waiting. The time is when the
     kernel received it, on time.monotonic()'s scale: a rig held off the CPU reads its
     frames late, but their times stay those of the bus, so rates and gaps measure the
-    controller, not the rig."""
-    to_monotonic = time.monotonic() - time.time()  # the stamps are CLOCK_REALTIME
-    for _ in range(100_000):
+    controller, not the rig. The stamps are CLOCK_REALTIME, which may be stepped (NTP)
+    between a frame and its reading: a stamp in the future or more than STAMP_MAX_AGE_S
+    old is replaced by the reading time. `counts` gets "replaced" (added to) and
+    "dropped" (the frames this socket lost for a full queue, so far)."""
+    counts = {} if counts is None else counts
+    to_monotonic = _realtime_to_monotonic()
+    ancillary = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_U32.size)
+    while True:
         try:
-            raw, anc, _, _ = sock.recvmsg(_CAN_FRAME.size, socket.CMSG_SPACE(_TIMESPEC.size))
+            raw, anc, _, _ = sock.recvmsg(_CAN_FRAME.size, ancillary)
         except BlockingIOError:
             return
-        except OSError:  # the link went down: the kernel reports it once
-            continue
+        except OSError:  # the link went down: the kernel reports it once; read on next time
+            return
         fid, dlc, data = _CAN_FRAME.unpack(raw)
-        t = time.monotonic()
+        t = None
         for level, kind, cdata in anc:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(cdata) >= _TIMESPEC.size:
                 sec, nsec = _TIMESPEC.unpack_from(cdata)
                 t = sec + nsec * 1e-9 + to_monotonic
+            elif level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(cdata) >= _U32.size:
+                counts["dropped"] = max(counts.get("dropped", 0), _U32.unpack_from(cdata)[0])
+        now = time.monotonic()  # after the read: a true stamp is older (the drain may be preempted)
+        if t is None or not now - STAMP_MAX_AGE_S <= t <= now + 0.001:
+            t = now
+            counts["replaced"] = counts.get("replaced", 0) + 1
         seen.append((t, fid & 0x7FF, data[:dlc]))
 
 
@@ -239,6 +287,113 @@ def _rig_on_time():
         os.sched_setscheduler(0, old[0], old[1])
 
 
+# The canary of hil_verdict.MachineLog: wakes every 2 ms on SCHED_FIFO 99 (where it
+# may) and writes (deadline, lateness) for each wake-up over 1 ms late. Python is
+# enough: a wake-up costs it about 0.1 ms even in the emulated VM.
+_CANARY = """
+import os, struct, sys, time
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+except (OSError, AttributeError):
+    pass
+out, parent, period, t_next = sys.stdout.buffer, os.getppid(), 0.002, time.monotonic()
+while os.getppid() == parent:
+    t_next += period
+    pause = t_next - time.monotonic()
+    if pause > 0:
+        time.sleep(pause)
+    now = time.monotonic()
+    if now - t_next > 0.001:
+        try:
+            out.write(struct.pack("=dd", t_next, now - t_next))
+            out.flush()
+        except BrokenPipeError:
+            break
+        t_next = max(t_next, now - period)
+"""
+_STALL = struct.Struct("=dd")
+
+
+def _ksoftirqd_pids() -> list[int]:
+    """The kernel's softirq threads (ksoftirqd/N): frames sent on vcan reach their
+    receivers through them when the kernel defers its network work."""
+    pids = []
+    for comm in Path("/proc").glob("[0-9]*/comm"):
+        with contextlib.suppress(OSError):
+            if comm.read_text().startswith("ksoftirqd/"):
+                pids.append(int(comm.parent.name))
+    return sorted(pids)
+
+
+class _Witness:
+    """What the machine took from the controller (pid) while a wall-clock check runs
+    (hil_verdict.MachineLog): the canary's stalls, and the run delay (time runnable,
+    waiting for a CPU; /proc/PID/schedstat, files kept open, a read costs about 2 us)
+    of the controller and of the kernel's softirq threads, sampled at each turn of the
+    rig's loop. The latter matter: a starved ksoftirqd delivers the controller's frames
+    late and in bunches (four PtCmd within 1 ms after 40 ms of none were seen in the
+    loaded VM, the canary quiet), and holds a controller whose send waits for them."""
+
+    def __init__(self, pid: int) -> None:
+        self.canary = subprocess.Popen([sys.executable, "-c", _CANARY], stdout=subprocess.PIPE)
+        os.set_blocking(self.canary.stdout.fileno(), False)
+        self.fds: list[int] = []
+        for p in (pid, *_ksoftirqd_pids()):
+            with contextlib.suppress(OSError):
+                self.fds.append(os.open(f"/proc/{p}/schedstat", os.O_RDONLY))
+        self.last = [0] * len(self.fds)
+        self.buf = b""
+        self.stalls: list[tuple[float, float]] = []
+        self.delays: list[tuple[float, int]] = []
+
+    def sample(self) -> None:
+        for i, fd in enumerate(self.fds):
+            with contextlib.suppress(OSError, ValueError, IndexError):  # the controller exited
+                self.last[i] = int(os.pread(fd, 128, 0).split()[1])
+        self.delays.append((time.monotonic(), sum(self.last)))
+        with contextlib.suppress(BlockingIOError, OSError):
+            self.buf += os.read(self.canary.stdout.fileno(), 65536)
+        n = len(self.buf) // _STALL.size * _STALL.size
+        for t, late in _STALL.iter_unpack(self.buf[:n]):
+            self.stalls.append((t, t + late))
+        self.buf = self.buf[n:]
+
+    def log(self, t0: float) -> MachineLog:
+        return MachineLog(self.stalls, self.delays).shifted(t0)
+
+    def close(self) -> None:
+        self.sample()
+        self.canary.kill()
+        self.canary.wait()
+        self.canary.stdout.close()
+        for fd in self.fds:
+            os.close(fd)
+        self.fds = []
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> str:
+    """SIGTERM (and SIGCONT, if it was held), then its stop report; killed if it does
+    not stop within timeout_s, so no check leaves a controller running."""
+    with contextlib.suppress(ProcessLookupError):
+        proc.send_signal(signal.SIGCONT)
+        proc.send_signal(signal.SIGTERM)
+    note = ""
+    try:
+        _, report = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, report = proc.communicate()
+        note = f" (killed: no stop within {timeout_s:g} s)"
+    return (report.decode(errors="replace") if isinstance(report, bytes) else report or "") + note
+
+
+def _next_burst(t_next: float, now: float, period_s: float = 0.01) -> float:
+    """The next burst's time after one due at t_next went out at `now`: on the 10 ms
+    grid while less than half a period late; later, a period from now, so a late rig
+    never sends bursts closer than half a period to catch up."""
+    return t_next + period_s if now - t_next < period_s / 2 else now + period_s
+
+
 def _report_stats(report: str) -> dict:
     return {k: int(v) for k, v in (x.split("=") for x in report.split() if "=" in x)}
 
@@ -253,18 +408,62 @@ ON_TIME_GAP_S = 0.025
 # the controller may ask for first takes two VCU_Status periods (100 ms each).
 DRIVE_WINDOW_S = 0.6
 ATTEMPTS = 3  # a check the machine left inconclusive is run again, up to this often
+PERIOD_S = 0.01
+# hil_verdict.explained_overruns: a loss this much short of a period may still have
+# made the controller miss one (its own wake-up latency).
+OVERRUN_TOL_S = 0.002
+# After the rig's last burst: its slowest input (20 ms cycle) is lost after 3 cycles,
+# 60 ms, and the next task sends the safe commands; the rest is room for a machine
+# that holds the controller between computing a command and sending it.
+SAFE_AFTER_S = 0.3
+# Periods the controller may have missed before the rig's first sample (its start).
+OVERRUN_START_SLACK = 2
+# A machine is quiet (hil.py _quiet) while the witnesses saw it take at most this from
+# the controller and the rig sent its bursts at most this far apart.
+QUIET_LOST_MS, QUIET_RIG_GAP_S = 50.0, 0.05
+
+
+def _quiet(sent_at: list[float], machine: MachineLog, lo: float, hi: float) -> tuple[bool, str]:
+    """Whether the machine was quiet over [lo, hi]: the witnesses saw it take at most
+    QUIET_LOST_MS from the controller, and the rig's bursts came at most QUIET_RIG_GAP_S
+    apart. Only then is a failure to keep time the controller's: the witnesses cannot see
+    everything a busy machine does (a rig decoding a backlog, the kernel's deferred
+    network work)."""
+    lost_ms = 1000.0 * machine_lost_s(machine, lo, hi)
+    inside = [t for t in sent_at if lo <= t <= hi]
+    gap_ms = 1000.0 * max((b - a for a, b in itertools.pairwise(inside)), default=0.0)
+    quiet = lost_ms <= QUIET_LOST_MS and gap_ms <= 1000.0 * QUIET_RIG_GAP_S
+    return quiet, f"the machine took {lost_ms:.0f} ms from the controller, the rig's largest gap {gap_ms:.0f} ms"
+
+
+def _judge_timing(sent_at: list[float], pt_at: list[float], machine: MachineLog, lo: float, hi: float,
+                  failed: list[str], unsure: list[str]) -> list[tuple[float, float]]:
+    """The stretches of [lo, hi] where rig and controller were both on time, where a
+    gap in the controller's PtCmd counts only if the machine explains it. A gap it does
+    not explain is a failure (the controller went silent) on a quiet machine (_quiet),
+    and unjudged on a busy one."""
+    ctrl, silent = controller_windows(pt_at, lo, hi, ON_TIME_GAP_S, machine)
+    if silent:
+        quiet, how = _quiet(sent_at, machine, lo, hi)
+        where = failed if quiet else unsure
+        gaps = ", ".join(f"{1000 * (b - a):.0f} ms from {a:.2f} s ({1000 * lost:.0f} ms explained)"
+                         for a, b, lost in silent[:3]) + (f" and {len(silent) - 3} more" if len(silent) > 3 else "")
+        where.append(f"no PtCmd for {gaps}; {how}" + ("" if quiet else ": not judged"))
+    return intersect(on_time_windows(sent_at, lo, hi, ON_TIME_GAP_S), ctrl)
 
 
 def _realtime_once(iface: str, seconds: float) -> dict:
-    """One run of check_realtime; its verdict is INCONCLUSIVE when neither the rig nor
-    the controller kept time for DRIVE_WINDOW_S."""
+    """One run of check_realtime; its verdict is INCONCLUSIVE when the machine never let
+    rig and controller keep time together for DRIVE_WINDOW_S."""
     codec = FrameCodec()
     burst = _Burst(codec)
     obs = _raw_can(iface, (_PTCMD, _AUXCMD, _VCU_STATUS))
     feed = _raw_can(iface, ())  # sends only
     proc = start_controller(iface, "realtime")
+    witness = _Witness(proc.pid)
     seen: list[dict] = []  # decoded controller commands, with "t" since the start
     sent_at: list[float] = []  # the rig's own send times (since the start)
+    obs_counts: dict[str, int] = {}
     frames = {
         "DRV_Pedal": {"acc_pedal_pml": 20.0}, "CHS_Speed": {"veh_spd_c01kmh": 20.0},
         "TMC_Status": {"tm_spd_rpm": 609}, "TMC_Limits": {"tm_trq_mot_max_dNm": 1300, "tm_trq_gen_max_dNm": 1300},
@@ -277,6 +476,7 @@ def _realtime_once(iface: str, seconds: float) -> dict:
         t_start = time.monotonic()
         t_next = t_start
         while (now := time.monotonic()) < t_start + seconds + 1.2:
+            witness.sample()
             if now < t_start + seconds and now >= t_next:
                 # The driver's foot is off the accelerator for the first 0.5 s, and when the
                 # controller asks for it (DRIVER_RELEASE in VCU_Status): after its start or a
@@ -287,11 +487,11 @@ def _realtime_once(iface: str, seconds: float) -> dict:
                     with contextlib.suppress(OSError):  # a full queue: the gap shows in sent_at
                         feed.send(burst.frame(name, sig))
                 sent_at.append(now - t_start)
-                t_next = max(t_next + 0.01, now - 0.02)  # late: go on, do not burst to catch up
+                t_next = _next_burst(t_next, now)
             wait_s = min(0.002, t_next - time.monotonic()) if now < t_start + seconds else 0.002
             select.select([obs], [], [], max(0.0, wait_s))
             got: list = []
-            _drain(obs, got)
+            _drain(obs, got, obs_counts)
             for t, fid, data in got:
                 d = codec.decode(fid, data)
                 if fid == _VCU_STATUS:
@@ -305,61 +505,82 @@ def _realtime_once(iface: str, seconds: float) -> dict:
                     frames["ISG_Status"]["isg_trq_act_dNm"] = d["isg_trq_req_dNm"]
                     frames["ECU_Status"]["eng_trq_act_dNm"] = d["eng_trq_req_dNm"]
     finally:
-        proc.send_signal(signal.SIGTERM)
-        _, report = proc.communicate(timeout=10.0)
+        witness.close()
+        report = _stop(proc)
         obs.close()
         feed.close()
-    report = report.decode(errors="replace").strip()
+    report = report.strip()
     stats = _report_stats(report)
+    machine = witness.log(t_start)
     lo, hi = 1.0, seconds - 0.2
     pt_at = [d["t"] for d in seen if "tm_trq_req_dNm" in d]
-    on_time = intersect(on_time_windows(sent_at, lo, hi, ON_TIME_GAP_S), on_time_windows(pt_at, lo, hi, ON_TIME_GAP_S))
-    driving = [d for d in seen if "tm_trq_req_dNm" in d and lo < d["t"] < hi]
-    after = [d for d in seen if d["t"] > seconds + 0.5]
-    torque_while_driving = any(d["tm_trq_req_dNm"] > 0 for d in driving)
+    failed: list[str] = []
+    unsure: list[str] = []
+    dropped = obs_counts.get("dropped", 0)
+    if dropped:
+        unsure.append(f"the rig's observer dropped {dropped} of the controller's frames (held off the CPU)")
+    on_time = _judge_timing(sent_at, pt_at, machine, lo, hi, failed if dropped == 0 else unsure, unsure)
+    # Torque is looked for where it is judged: inside the stretches on time.
+    torque_on_time = any(d["tm_trq_req_dNm"] > 0 for d in seen if "tm_trq_req_dNm" in d
+                         and any(a <= d["t"] <= b for a, b in on_time if b - a >= DRIVE_WINDOW_S))
+    last_burst = sent_at[-1] if sent_at else seconds
+    after = [d for d in seen if d["t"] > last_burst + SAFE_AFTER_S]
     safe_after = bool(after) and all(
         d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d
     ) and any(d.get("work_mode") == 0 for d in after if "work_mode" in d)
     stopped = "stopped by SIGTERM" in report
     gap_ms = round(1000.0 * max((b - a for a, b in itertools.pairwise(sent_at)), default=0.0), 1)
-    failed, unsure = [], []
-    if not torque_while_driving:
-        if longest(on_time) >= DRIVE_WINDOW_S:
-            failed.append(f"no drive torque seen between {lo:g} s and {hi:g} s, though rig and controller "
-                          f"kept time for {longest(on_time):.2f} s of it")
-        else:
-            unsure.append(f"no drive torque seen between {lo:g} s and {hi:g} s, and the machine never kept time "
-                          f"for {DRIVE_WINDOW_S} s there (rig and controller both within {ON_TIME_GAP_S * 1000:g} ms "
-                          f"for at most {longest(on_time):.2f} s; the rig's largest gap {gap_ms} ms): the inputs "
-                          "timed out, and zero torque is then the right answer")
+    machine_lost_ms = round(1000.0 * machine_lost_s(machine, 0.0, seconds + 1.2), 1)
+    if longest(on_time) < DRIVE_WINDOW_S:
+        unsure.append(f"the machine never kept time for {DRIVE_WINDOW_S} s between {lo:g} s and {hi:g} s (rig and "
+                      f"controller both within {ON_TIME_GAP_S * 1000:g} ms for at most {longest(on_time):.2f} s; "
+                      f"the rig's largest gap {gap_ms} ms): the inputs may time out, and zero torque is then right")
+    elif not torque_on_time:
+        failed.append(f"no drive torque while rig and controller kept time ({longest(on_time):.2f} s at most, "
+                      f"between {lo:g} s and {hi:g} s)")
+    # Missed periods beyond what the witnesses explain are the controller's (a task
+    # longer than its period) when the machine was otherwise quiet; on a busy machine a
+    # loss they did not see (a send held by the kernel) cannot be ruled out.
+    overruns, allowed = stats.get("overruns"), explained_overruns(machine, PERIOD_S, OVERRUN_TOL_S)
+    if overruns is not None and overruns > allowed + OVERRUN_START_SLACK:
+        quiet, how = _quiet(sent_at, machine, 0.0, seconds)
+        (failed if quiet else unsure).append(f"the controller missed {overruns} periods, the machine explains "
+                                             f"{allowed}; {how}" + ("" if quiet else ": not judged"))
     if not safe_after:
-        failed.append("commands not all zero with work mode 0 from 0.5 s after the rig fell silent")
+        failed.append(f"commands not all zero with work mode 0 from {SAFE_AFTER_S:g} s after the rig's last burst")
     if not stopped:
         failed.append("the controller did not report a clean stop on SIGTERM")
     return {
         **verdict(failed, unsure),
         "rig_send_gap_max_ms": gap_ms,
         "on_time_s": round(longest(on_time), 2),
-        "drove_with_torque": torque_while_driving,
+        "drove_with_torque": torque_on_time,
         "safe_after_rig_silent": safe_after,
         "period_err_p50_us": stats.get("period_err_p50_us"),
         "period_err_p99_us": stats.get("period_err_p99_us"),
         "period_err_max_us": stats.get("period_err_max_us"),
-        "overruns": stats.get("overruns"),
+        "overruns": overruns,
+        "overruns_machine_explains": allowed,
+        "machine_lost_ms": machine_lost_ms,
+        "stamps_replaced": obs_counts.get("replaced", 0),
+        "observer_dropped": obs_counts.get("dropped", 0),
         "steps": stats.get("steps"),
         "controller_report": report,
     }
 
 
 def _attempts(run_once, attempts: int = ATTEMPTS) -> dict:
-    """run_once() until its verdict is not INCONCLUSIVE, at most `attempts` times; the
-    last result, with how many runs it took."""
-    for n in range(1, attempts + 1):
+    """run_once() until its verdict is not INCONCLUSIVE, at most `attempts` times (at
+    least once); the last result, with how many runs it took and why the earlier ones
+    were inconclusive."""
+    earlier: list[str] = []
+    for n in range(1, max(1, attempts) + 1):
         result = run_once()
-        if result["verdict"] != INCONCLUSIVE:
+        if result["verdict"] != INCONCLUSIVE or n >= attempts:
             break
-        log.info("inconclusive (%s); again (%d of %d)", result["inconclusive"], n, attempts)
-    return {**result, "attempts": n}
+        earlier.append(result["inconclusive"])
+        log.info("inconclusive (%s); again (%d of %d)", result["inconclusive"], n + 1, attempts)
+    return {**result, "attempts": n, "earlier_inconclusive": earlier}
 
 
 def check_realtime(iface: str, seconds: float = 4.0) -> dict:
@@ -446,16 +667,19 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
     obs = _raw_can(iface, (_PTCMD, _AUXCMD))
     feed = _raw_can(iface, ())  # sends only
     seen: list = []
+    obs_counts: dict[str, int] = {}  # _drain's
     sent_at: list[float] = []  # the healthy feed's send times
     tx0 = _tx_packets(iface)  # nothing but the controller sends until it is up
     proc = subprocess.Popen([str(program), "--iface", iface, "--clock", "realtime", "--quiet"],
                             stderr=subprocess.PIPE, text=True)
+    witness = _Witness(proc.pid)
     flood = None
+    flooder_exit = None
     try:
         t_up = time.monotonic() + 5.0
         while not seen and time.monotonic() < t_up and proc.poll() is None:
             time.sleep(0.005)
-            _drain(obs, seen)
+            _drain(obs, seen, obs_counts)
         if not seen:
             raise CanRigError(f"port check: no command from {program} within 5 s")
         t0 = time.monotonic()
@@ -463,38 +687,44 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         # HOLD_MAX_S), then flood_s with the controller running, then 1.5 s calm.
         t_flood = t0 + 0.5
         t_resume = t_calm = t_stop = t_flood + HOLD_MAX_S + flood_s + 1.5
-        t_next, flooder, held, tx_held, held_frames = t0, "", False, 0, 0
+        # While held only the flooder and the rig send (the controller is stopped), so
+        # the flood's frames are the interface's count less the rig's own.
+        t_next, flooder, held, tx_held, held_frames, fed = t0, "", False, 0, 0, 0
         while time.monotonic() < t_stop:
             now = time.monotonic()
+            witness.sample()
             if flood is None and now >= t_flood:
                 proc.send_signal(signal.SIGSTOP)
-                held, tx_held = True, _tx_packets(iface)
+                held, tx_held, fed = True, _tx_packets(iface), 0
                 flood, flooder = _flooder(iface, HOLD_MAX_S + flood_s, cangen)
-            if held and (_tx_packets(iface) - tx_held >= HOLD_FRAMES or now >= t_flood + HOLD_MAX_S):
+            if held and (_tx_packets(iface) - tx_held - fed >= HOLD_FRAMES or now >= t_flood + HOLD_MAX_S):
+                held_frames = _tx_packets(iface) - tx_held - fed
+                flooder_exit = flood.poll() if flood is not None else None
                 proc.send_signal(signal.SIGCONT)
                 held, t_resume = False, now
                 t_calm, t_stop = now + flood_s, now + flood_s + 1.5
-                held_frames = _tx_packets(iface) - tx_held
             if flood is not None and now >= t_calm and flood.poll() is None:
                 flood.terminate()
                 flood.wait(5.0)
             if now >= t_next:
                 for name, sig in healthy.items():
-                    with contextlib.suppress(OSError):  # ENOBUFS under the flood: not on the bus
+                    try:
                         feed.send(burst.frame(name, sig))
+                        fed += 1
+                    except OSError:  # ENOBUFS under the flood: not on the bus
+                        pass
                 sent_at.append(now)
-                t_next = max(t_next + 0.01, now - 0.02)
-            _drain(obs, seen)
+                t_next = _next_burst(t_next, now)
+            _drain(obs, seen, obs_counts)
             time.sleep(0.002)
     finally:
         if flood is not None and flood.poll() is None:
             flood.kill()
             flood.wait(5.0)
-        proc.send_signal(signal.SIGCONT)  # if an exception came while it was held
-        proc.send_signal(signal.SIGTERM)
-        _, report = proc.communicate(timeout=10.0)
+        witness.close()
+        report = _stop(proc)  # continued first, if an exception came while it was held
         time.sleep(0.05)
-        _drain(obs, seen)
+        _drain(obs, seen, obs_counts)
         obs.close()
         feed.close()
     report = report.strip()
@@ -547,19 +777,34 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
                          "controller was held (a loaded machine)" if held_frames < HOLD_FRAMES else
                          f"{held_frames} frames came while the controller was held and its socket kept them all "
                          "(a receive buffer above Linux's default, net.core.rmem_default?)"))
+    if flooder_exit is not None:
+        failed.append(f"the flooder ({flooder}) had exited (code {flooder_exit}) before the controller was continued")
+    # The task keeps its period before the flood and from just after the hold to the
+    # end: a silence the machine does not explain is the controller's (hil_verdict).
+    machine = witness.log(t0)
+    rel_sent, rel_pt = [t - t0 for t in sent_at], [t - t0 for t, _ in pt]
+    # Frames the rig's own socket dropped (it was held off the CPU for seconds) make
+    # gaps and counts of its own: what depends on every frame is then unsure.
+    dropped = obs_counts.get("dropped", 0)
+    counted = failed if dropped == 0 else unsure
+    if dropped:
+        unsure.append(f"the rig's observer dropped {dropped} of the controller's frames (held off the CPU)")
+    _judge_timing(rel_sent, rel_pt, machine, 0.1, t_flood - t0, counted, unsure)
+    calm = _judge_timing(rel_sent, rel_pt, machine, t_resume - t0 + 0.05, t_stop - t0, counted, unsure)
+    calm = intersect(calm, [(t_calm - t0, t_stop - t0)])
     if not recovered:
         # Driving again needs the healthy feed: the controller's inputs time out when the
         # rig sends late, and it then rightly stays in work mode 0.
-        calm = intersect(on_time_windows([t - t0 for t in sent_at], t_calm - t0, t_stop - t0, ON_TIME_GAP_S),
-                         on_time_windows([t - t0 for t, _ in pt], t_calm - t0, t_stop - t0, ON_TIME_GAP_S))
         (failed if longest(calm) >= DRIVE_WINDOW_S else unsure).append(
             f"work mode 0 to the end after the flood (rig and controller kept time for {longest(calm):.2f} s of it)")
-    for ok, what in ((stop_frames, f"{len(pt)} PtCmd and {len(aux)} AuxCmd for {st.get('steps')} tasks "
-                      "(one stop frame each expected)"), (sealed and in_sequence, "stop frames not sealed in sequence"),
-                     (safe_pt, f"last PtCmd not safe: {last_pt}"), (safe_aux, f"last AuxCmd not safe: {last_aux}"),
-                     ("stopped by SIGTERM" in report, "no clean stop on SIGTERM")):
+    for ok, what, where in (
+            (stop_frames, f"{len(pt)} PtCmd and {len(aux)} AuxCmd for {st.get('steps')} tasks (one stop frame each "
+             "expected)", counted), (sealed, "stop frames not sealed", failed),
+            (in_sequence, "stop frames not in sequence", counted),
+            (safe_pt, f"last PtCmd not safe: {last_pt}", failed), (safe_aux, f"last AuxCmd not safe: {last_aux}", failed),
+            ("stopped by SIGTERM" in report, "no clean stop on SIGTERM", failed)):
         if not ok:
-            failed.append(what)
+            where.append(what)
     return {
         **verdict(failed, unsure),
         "flood_effective": flood_effective,
@@ -572,6 +817,8 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "rx_overflow": st.get("rx_overflow"),
         "rx_deferred_ticks": st.get("rx_deferred"),
         "rx_bad_e2e": st.get("rx_bad_e2e"),
+        "stamps_replaced": obs_counts.get("replaced", 0),
+        "observer_dropped": obs_counts.get("dropped", 0),
         "ptcmd_per_10ms": rates,
         "steps": st.get("steps"),
         "overruns": st.get("overruns"),
@@ -580,7 +827,8 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "auxcmd_before": prev_aux,
         "driving_again_after_flood": recovered,
         "stop_frames_after_last_task": stop_frames,
-        "stop_frames_sealed_in_sequence": sealed and in_sequence,
+        "stop_frames_sealed": sealed,
+        "stop_frames_in_sequence": in_sequence,
         "controller_report": report,
     }
 
@@ -678,11 +926,10 @@ def check_port(iface: str, program: Path | None = None, flood_s: float = 1.0) ->
             out["link"] = {"pass": False, "error": repr(exc)}
         out["link"]["verdict"] = PASS if out["link"]["pass"] else FAIL
     else:
-        out["link"] = {**verdict([], ["needs root to make and break an interface"]), "skipped": True}
-    sub = (out["flood_and_stop"], out["link"])
-    out["verdict"] = FAIL if any(c["verdict"] == FAIL for c in sub) else \
-        INCONCLUSIVE if any(c["verdict"] == INCONCLUSIVE for c in sub) else PASS
-    out["pass"] = out["verdict"] == PASS
+        out["link"] = {"verdict": SKIPPED, "pass": True, "why": "", "inconclusive": "",
+                       "skipped": "needs root to make and break an interface"}
+    out["verdict"] = worst([out["flood_and_stop"]["verdict"], out["link"]["verdict"]])
+    out["pass"] = out["verdict"] in (PASS, SKIPPED)
     return out
 
 
@@ -703,16 +950,19 @@ def write_report(out: Path, checks: dict) -> Path:
 def summary(name: str, c: dict) -> str:
     """One line for check `name`: its verdict, why, and its figures."""
     reason = c.get("why") or c.get("inconclusive") or ""
-    if name == "port" and c["verdict"] != PASS:
+    if name == "port":
         reason = "; ".join(f"{k}: {c[k].get('why') or c[k].get('inconclusive')}" for k in ("flood_and_stop", "link")
-                           if c[k]["verdict"] != PASS)
+                           if c[k]["verdict"] in (FAIL, INCONCLUSIVE))
+        if c["link"]["verdict"] == SKIPPED:
+            reason = "; ".join(x for x in (reason, f"link {SKIPPED}: {c['link'].get('skipped')}") if x)
     figures = {
         "lockstep": lambda: f"{c['lockstep_speed_x']}x real time, max velocity difference to sim "
                             f"{c['table3_vs_sim']['max_err_mps']:.4f} m/s",
         "controller_death": lambda: f"noticed after {c['noticed_after_ms']} ms, torque zero after "
                                     f"{c['plant_torque_zero_after_ms']} ms",
         "realtime": lambda: f"period error p50 {c['period_err_p50_us']} us, p99 {c['period_err_p99_us']} us, max "
-                            f"{c['period_err_max_us']} us, overruns {c['overruns']}; runs {c['attempts']}",
+                            f"{c['period_err_max_us']} us, overruns {c['overruns']} (the machine explains "
+                            f"{c.get('overruns_machine_explains')}); runs {c['attempts']}",
         "faults": lambda: f"{len(c['fault_verdicts'])} fault verdicts as in sim",
         "port": lambda: (lambda f: f"PtCmd per 10 ms {f.get('ptcmd_per_10ms')}, {f.get('frames_lost')} frames lost, "
                                    f"rx_overflow {f.get('rx_overflow')}; runs {f.get('attempts')}")(c["flood_and_stop"]),

@@ -12,10 +12,16 @@ and must not pass it silently either (the report names every inconclusive part, 
 
 from __future__ import annotations
 
+import bisect
 import itertools
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
+# A part that cannot run here at all (it needs root): named in the report, no failure
+# even under --strict, which is about a machine's timing, not its permissions.
+SKIPPED = "SKIPPED"
 
 Window = tuple[float, float]
 
@@ -66,7 +72,103 @@ def verdict(failed: Sequence[str], unsure: Sequence[str]) -> dict:
     return {"verdict": v, "pass": v == PASS, "why": "; ".join(failed), "inconclusive": "; ".join(unsure)}
 
 
+def worst(verdicts: Sequence[str]) -> str:
+    """The verdict of a check made of parts: FAIL over INCONCLUSIVE over PASS; skipped
+    parts do not count (all skipped is SKIPPED)."""
+    for v in (FAIL, INCONCLUSIVE, PASS):
+        if v in verdicts:
+            return v
+    return SKIPPED
+
+
 def overall(verdicts: Sequence[str], strict: bool) -> bool:
     """True when the run passes: no FAIL, and under `strict` no INCONCLUSIVE either."""
     bad = {FAIL, INCONCLUSIVE} if strict else {FAIL}
     return not any(v in bad for v in verdicts)
+
+
+# What the machine took from the controller, from two witnesses (pyhil/tools/hil.py):
+# - stalls: a canary process on SCHED_FIFO 99 that wakes every 2 ms and reports each
+#   wake-up more than 1 ms late. Above everyone, it is late only when nobody could
+#   run: an emulated vCPU descheduled by the host, a late timer, the kernel's limit on
+#   real-time tasks. A controller busy in a long task does not delay it.
+# - delays: the controller's cumulative run_delay (/proc/PID/schedstat, time runnable
+#   but waiting for a CPU) sampled at each turn of the rig's loop: time it waited
+#   behind the rig or anything else.
+# CPU time is no witness: in an emulated guest, time the host took is charged to
+# whatever the guest was running.
+Stall = tuple[float, float]  # (from_s, to_s)
+Delay = tuple[float, int]  # (t_s, run_delay_ns)
+
+
+@dataclass(frozen=True)
+class MachineLog:
+    stalls: Sequence[Stall] = ()
+    delays: Sequence[Delay] = ()
+
+    def shifted(self, t0: float) -> MachineLog:
+        """The same log with times since t0."""
+        return MachineLog([(a - t0, b - t0) for a, b in self.stalls], [(t - t0, d) for t, d in self.delays])
+
+
+def _waited_s(delays: Sequence[Delay], a: float, b: float) -> float:
+    """The run delay added between the samples that bracket [a, b]."""
+    if not delays:
+        return 0.0
+    times = [t for t, _ in delays]
+    i = max(0, bisect.bisect_right(times, a) - 1)
+    j = min(len(delays) - 1, bisect.bisect_left(times, b))
+    return max(0, delays[j][1] - delays[i][1]) * 1e-9
+
+
+def machine_lost_s(log: MachineLog, a: float, b: float) -> float:
+    """The time (s) the machine held the controller off the CPU between a and b: the
+    stalls' overlap with [a, b] plus the run delay it added."""
+    stalled = sum(max(0.0, min(hi, b) - max(lo, a)) for lo, hi in log.stalls)
+    return stalled + _waited_s(log.delays, a, b)
+
+
+Gap = tuple[float, float, float]  # (from_s, to_s, machine_lost_s)
+
+
+def controller_windows(times: Sequence[float], lo: float, hi: float, max_gap_s: float,
+                       log: MachineLog) -> tuple[list[Window], list[Gap]]:
+    """Like on_time_windows for the controller's own frames, but a gap splits a window
+    only where the machine explains it (it held the controller for all of the gap beyond
+    `max_gap_s`); the gaps it does not explain come back separately: the controller went
+    silent by itself, a failure however the machine did."""
+    inside = [t for t in times if lo <= t <= hi]
+    windows: list[Window] = []
+    unexplained: list[Gap] = []
+    start = None
+    for prev, t in itertools.pairwise(inside):
+        if t - prev > max_gap_s:
+            lost = machine_lost_s(log, prev, t)
+            if lost >= t - prev - max_gap_s:  # the machine's gap: the window ends here
+                if start is not None:
+                    windows.append((start, prev))
+                    start = None
+                continue
+            unexplained.append((prev, t, lost))
+        start = prev if start is None else start
+    if start is not None:
+        windows.append((start, inside[-1]))
+    return windows, unexplained
+
+
+def explained_overruns(log: MachineLog, period_s: float, tol_s: float, merge_s: float = 0.001) -> int:
+    """How many whole task periods the machine can have made the controller miss: its
+    losses (stalls, and run delay spread over its sampling interval) merged where they
+    come within merge_s of each other, each episode floor((lost + tol_s) / period_s). A
+    controller that reports more missed them by itself (a task longer than its period)."""
+    parts = [(lo, hi, hi - lo) for lo, hi in log.stalls]
+    parts += [(t0, t1, (d1 - d0) * 1e-9) for (t0, d0), (t1, d1) in itertools.pairwise(log.delays) if d1 > d0]
+    parts.sort()
+    total, end, lost = 0, -math.inf, 0.0
+    for lo, hi, amount in parts:
+        if lo > end + merge_s:
+            total += math.floor((lost + tol_s) / period_s) if lost > 0 else 0
+            lost = 0.0
+        lost += amount
+        end = max(end, hi)
+    return total + (math.floor((lost + tol_s) / period_s) if lost > 0 else 0)

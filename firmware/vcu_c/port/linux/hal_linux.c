@@ -34,6 +34,7 @@
 static int can_fd = -1;
 static hal_clock_t tick_clock;
 static struct timespec next_deadline;
+static int tick_started; /* 0 until the first hal_tick_wait */
 static vcu_frame_t queue[HAL_LINUX_RX_QUEUE];
 static uint32_t q_head;
 static uint32_t q_len;
@@ -335,6 +336,12 @@ uint32_t hal_tick_wait(void)
 {
     if (tick_clock == HAL_CLOCK_LOCKSTEP) {
         return wait_sync();
+    }
+    if (tick_started == 0) {
+        /* The grid starts at the first wait, not at the socket's bind: the start-up in
+         * between (a slow emulated machine: 300 ms seen) is no missed period. */
+        (void)clock_gettime(CLOCK_MONOTONIC, &next_deadline);
+        tick_started = 1;
     }
     ts_add_ns(&next_deadline, PERIOD_NS);
     int rc;
