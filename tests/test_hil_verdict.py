@@ -18,6 +18,7 @@ from pyhil.tools.hil_verdict import (
     MachineLog,
     controller_windows,
     explained_overruns,
+    hogged,
     intersect,
     longest,
     machine_lost_s,
@@ -277,3 +278,43 @@ def test_a_silence_fails_on_a_quiet_machine_only():
     failed, unsure = [], []
     windows = _judge_timing(sent, pt, MachineLog([(0.3, 0.36)], ()), 0.0, 1.0, failed, unsure)
     assert failed == unsure == [] and len(windows) == 2
+
+
+def test_silences_at_the_edges_count():
+    """A controller that stops sending before the judged range ends, or never sends,
+    is silent there: unexplained on a quiet machine."""
+    quiet = MachineLog((), _delays(4.0))
+    pt = [k * 0.01 for k in range(250)]  # up to 2.49 s, then nothing until 3.8 s
+    windows, silent = controller_windows(pt, 1.0, 3.8, 0.025, quiet)
+    assert windows == [(1.0, pytest.approx(2.49))] and len(silent) == 1
+    assert silent[0][:2] == pytest.approx((2.49, 3.8))
+    windows, silent = controller_windows([], 1.0, 3.8, 0.025, quiet)
+    assert windows == [] and silent == [(1.0, 3.8, 0.0)]
+    late_start = [1.5 + k * 0.01 for k in range(100)]
+    assert controller_windows(late_start, 1.0, 2.49, 0.025, quiet)[1][0][:2] == pytest.approx((1.0, 1.5))
+
+
+def test_a_busy_machine_splits_at_every_gap():
+    pt = [t for t in (k * 0.01 for k in range(100)) if not 0.3 < t < 0.36]
+    windows, silent = controller_windows(pt, 0.0, 0.99, 0.025, MachineLog(), split_unexplained=True)
+    assert len(windows) == 2 and len(silent) == 1
+
+
+def test_hogged_needs_the_cpu_and_no_stall():
+    cpu = [(0.0, 0), (0.1, 90_000_000), (0.2, 95_000_000)]  # 90 ms of 100, then 5 of 100
+    assert hogged(MachineLog(cpu=cpu), 0.05, 0.8) == [(0.0, 0.1)]
+    # The host stalled the guest meanwhile (the canary late): charged, not hogged.
+    assert hogged(MachineLog(stalls=[(0.02, 0.07)], cpu=cpu), 0.05, 0.8) == []
+    assert hogged(MachineLog(cpu=[(0.0, 0), (0.01, 10_000_000)]), 0.05, 0.8) == []  # too short
+
+
+def test_safe_from_needs_every_command_safe():
+    from pyhil.tools.hil import _safe_from
+
+    pt = {"tm_trq_req_dNm": 0, "isg_trq_req_dNm": 0, "eng_trq_req_dNm": 0, "clutch_req": 0}
+    seen = [{"t": 1.0 + 0.01 * k, **pt} for k in range(10)] + [{"t": 1.0 + 0.01 * k, "work_mode": 0} for k in range(10)]
+    assert _safe_from(seen, 1.0)
+    assert not _safe_from(seen, 2.0)  # nothing after: not shown safe
+    assert not _safe_from([*seen, {"t": 1.05, **pt, "clutch_req": 1}], 1.0)
+    assert not _safe_from([*seen, {"t": 1.05, "work_mode": 2}], 1.0)
+    assert _safe_from([*seen, {"t": 0.5, "work_mode": 2}], 1.0)  # before: not judged

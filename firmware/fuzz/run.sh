@@ -63,8 +63,8 @@ echo "fuzz: safety self-test (each check of the safety oracle must catch its fau
 # hash: any change to the core, the harnesses or their build starts the count again.
 LEDGER="$OUT/ledger.tsv"
 FLAVOUR=full; [ -z "${FUZZ_LEAN:-}" ] || FLAVOUR=lean
-SRC_HASH=$(find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) | LC_ALL=C sort \
-  | xargs cat | sha256sum | cut -c1-16)
+SRC_HASH=$({ find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) -print0 \
+  | LC_ALL=C sort -z | xargs -0 sha256sum; "$CC" --version | head -1; } | sha256sum | cut -c1-16)
 ledger_execs() { # executions of harness $1 on these sources
   [ -f "$LEDGER" ] || { echo 0; return; }
   awk -F'\t' -v h="$1" -v s="$SRC_HASH" '$2 == h && $3 == s { n += $5 } END { print n + 0 }' "$LEDGER"
@@ -83,6 +83,10 @@ for t in $FUZZ_TARGETS; do
   mkdir -p "$corpus" "$artifacts"
   case $t in frames) max_len=2048 ;; *) max_len=1024 ;; esac # safety: 44 steps of 23 bytes
   runs=$FUZZ_RUNS
+  if [ -n "$FUZZ_GOAL" ] && [ -n "$FUZZ_RUNS" ]; then
+    echo "fuzz: FUZZ_GOAL and FUZZ_RUNS both set: give one (the goal counts the ledger's runs, FUZZ_RUNS does not)" >&2
+    exit 2
+  fi
   if [ -n "$FUZZ_GOAL" ]; then
     done_execs=$(ledger_execs "$t")
     if [ "$done_execs" -ge "$FUZZ_GOAL" ]; then
@@ -147,8 +151,26 @@ for t in $FUZZ_TARGETS; do
     done
   else
     echo "fuzz: $t: ${execs:-?} executions in $secs s ($rate/s), 0 crashes, 0 violations, $cov corpus $inputs inputs$waived"
-    [ "$slow" -eq 0 ] || echo "fuzz: $t: $slow input(s) over 10 s (slow-unit- in $artifacts; replay one to see whether it is slow by itself or the machine was starved): not findings"
-    [ -n "$FUZZ_FORK$waived" ] || ledger_add "$t" "${execs:-0}" finished
+    # A slow unit is a finding when it is slow by itself: each is replayed, and one
+    # that takes over a second alone (10 ms tasks: it would be a worst case) fails.
+    slow_alone=0
+    for a in $(find "$artifacts" -type f -name 'slow-unit-*' -newer "$log.start"); do
+      r0=$(date +%s%N)
+      timeout 10 "$OUT/fuzz_${t}_replay" "$a" >/dev/null 2>&1 || true
+      ms=$(( ($(date +%s%N) - r0) / 1000000 ))
+      if [ "$ms" -gt 1000 ]; then
+        slow_alone=$((slow_alone + 1)); echo "  slow by itself: $a (replay $ms ms)"
+      else
+        echo "  slow only on a starved machine: $a (replay $ms ms)"
+      fi
+    done
+    if [ "$slow_alone" -gt 0 ]; then
+      status=1
+      echo "fuzz: $t: FAILED: $slow_alone input(s) slow by themselves (over 1 s to replay), in $artifacts"
+    else
+      [ "$slow" -eq 0 ] || echo "fuzz: $t: $slow input(s) over 10 s while fuzzing, each under 1 s alone: a starved machine, not findings"
+      [ -n "$FUZZ_FORK$waived" ] || ledger_add "$t" "${execs:-0}" finished
+    fi
   fi
 done
 exit $status

@@ -63,6 +63,7 @@ from pyhil.tools.hil_verdict import (
     MachineLog,
     controller_windows,
     explained_overruns,
+    hogged,
     intersect,
     longest,
     machine_lost_s,
@@ -287,31 +288,38 @@ def _rig_on_time():
         os.sched_setscheduler(0, old[0], old[1])
 
 
-# The canary of hil_verdict.MachineLog: wakes every 2 ms on SCHED_FIFO 99 (where it
-# may) and writes (deadline, lateness) for each wake-up over 1 ms late. Python is
-# enough: a wake-up costs it about 0.1 ms even in the emulated VM.
+# The canary of hil_verdict.MachineLog: wakes every 10 ms on SCHED_FIFO 99 (where it
+# may) and writes (deadline, lateness) for each wake-up over 2 ms late. Every 2 ms was
+# too often in the emulated VM: its Python fell behind its own period, reported that
+# as stalls and, on top of everyone, starved the rig. A wake-up it is already late for
+# (no sleep) is not reported: that lateness may be its own.
 _CANARY = """
 import os, struct, sys, time
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+    fifo = 1.0
 except (OSError, AttributeError):
-    pass
-out, parent, period, t_next = sys.stdout.buffer, os.getppid(), 0.002, time.monotonic()
+    fifo = 0.0
+out, parent, period, t_next = sys.stdout.buffer, os.getppid(), 0.01, time.monotonic()
+out.write(struct.pack("=dd", -1.0, fifo))  # ready, and on SCHED_FIFO or not
+out.flush()
 while os.getppid() == parent:
     t_next += period
     pause = t_next - time.monotonic()
     if pause > 0:
         time.sleep(pause)
+        now = time.monotonic()
+        if now - t_next > 0.002:
+            try:
+                out.write(struct.pack("=dd", t_next, now - t_next))
+                out.flush()
+            except BrokenPipeError:
+                break
     now = time.monotonic()
-    if now - t_next > 0.001:
-        try:
-            out.write(struct.pack("=dd", t_next, now - t_next))
-            out.flush()
-        except BrokenPipeError:
-            break
-        t_next = max(t_next, now - period)
+    t_next = max(t_next, now - period)
 """
 _STALL = struct.Struct("=dd")
+CANARY_READY_S = 10.0  # a Python start-up in the loaded emulated VM takes up to about 1 s
 
 
 def _ksoftirqd_pids() -> list[int]:
@@ -325,50 +333,101 @@ def _ksoftirqd_pids() -> list[int]:
     return sorted(pids)
 
 
+def _schedstat(fd: int) -> tuple[int, int]:
+    """(CPU time ns, run delay ns) from an open /proc/PID/schedstat."""
+    fields = os.pread(fd, 128, 0).split()
+    return int(fields[0]), int(fields[1])
+
+
 class _Witness:
-    """What the machine took from the controller (pid) while a wall-clock check runs
+    """What the machine took from the controller while a wall-clock check runs
     (hil_verdict.MachineLog): the canary's stalls, and the run delay (time runnable,
     waiting for a CPU; /proc/PID/schedstat, files kept open, a read costs about 2 us)
     of the controller and of the kernel's softirq threads, sampled at each turn of the
     rig's loop. The latter matter: a starved ksoftirqd delivers the controller's frames
-    late and in bunches (four PtCmd within 1 ms after 40 ms of none were seen in the
-    loaded VM, the canary quiet), and holds a controller whose send waits for them."""
+    late and in bunches, and holds a controller whose send waits for them. Started
+    before the controller (`attach` names it), so its start-up is witnessed too; the
+    controller's run delay counts from 0 at its start. A context manager: the canary
+    and the files are closed however the check ends."""
 
-    def __init__(self, pid: int) -> None:
+    def __init__(self) -> None:
         self.canary = subprocess.Popen([sys.executable, "-c", _CANARY], stdout=subprocess.PIPE)
-        os.set_blocking(self.canary.stdout.fileno(), False)
-        self.fds: list[int] = []
-        for p in (pid, *_ksoftirqd_pids()):
-            with contextlib.suppress(OSError):
-                self.fds.append(os.open(f"/proc/{p}/schedstat", os.O_RDONLY))
-        self.last = [0] * len(self.fds)
         self.buf = b""
+        self.canary_fifo: bool | None = None
         self.stalls: list[tuple[float, float]] = []
         self.delays: list[tuple[float, int]] = []
+        self.cpu: list[tuple[float, int]] = []
+        self.ctrl_fd: int | None = None
+        self.ctrl = (0, 0)
+        self.soft_fds: list[int] = []
+        self.soft: list[int] = []
+        try:
+            fd = self.canary.stdout.fileno()
+            deadline = time.monotonic() + CANARY_READY_S
+            while self.canary_fifo is None and time.monotonic() < deadline and self.canary.poll() is None:
+                select.select([fd], [], [], 0.1)
+                self._read()
+            if self.canary_fifo is None:
+                raise CanRigError(f"hil: the timing canary did not start within {CANARY_READY_S:g} s")
+            os.set_blocking(fd, False)
+            for p in _ksoftirqd_pids():
+                with contextlib.suppress(OSError):
+                    self.soft_fds.append(os.open(f"/proc/{p}/schedstat", os.O_RDONLY))
+            self.soft = [0] * len(self.soft_fds)
+            self.sample()
+        except BaseException:
+            self.close()
+            raise
 
-    def sample(self) -> None:
-        for i, fd in enumerate(self.fds):
-            with contextlib.suppress(OSError, ValueError, IndexError):  # the controller exited
-                self.last[i] = int(os.pread(fd, 128, 0).split()[1])
-        self.delays.append((time.monotonic(), sum(self.last)))
+    def __enter__(self) -> _Witness:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def attach(self, pid: int) -> None:
+        """The controller, just started: its run delay and CPU time from now on."""
+        with contextlib.suppress(OSError):
+            self.ctrl_fd = os.open(f"/proc/{pid}/schedstat", os.O_RDONLY)
+
+    def _read(self) -> None:
         with contextlib.suppress(BlockingIOError, OSError):
             self.buf += os.read(self.canary.stdout.fileno(), 65536)
         n = len(self.buf) // _STALL.size * _STALL.size
         for t, late in _STALL.iter_unpack(self.buf[:n]):
-            self.stalls.append((t, t + late))
+            if t < 0:
+                self.canary_fifo = late > 0
+            else:
+                self.stalls.append((t, t + late))
         self.buf = self.buf[n:]
 
+    def sample(self) -> None:
+        if self.ctrl_fd is not None:
+            with contextlib.suppress(OSError, ValueError, IndexError):  # the controller exited
+                self.ctrl = _schedstat(self.ctrl_fd)
+        for i, fd in enumerate(self.soft_fds):
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                self.soft[i] = _schedstat(fd)[1]
+        now = time.monotonic()
+        self.delays.append((now, self.ctrl[1] + sum(self.soft)))
+        self.cpu.append((now, self.ctrl[0]))
+        self._read()
+
     def log(self, t0: float) -> MachineLog:
-        return MachineLog(self.stalls, self.delays).shifted(t0)
+        return MachineLog(self.stalls, self.delays, self.cpu).shifted(t0)
 
     def close(self) -> None:
-        self.sample()
-        self.canary.kill()
+        """Idempotent; reads what the canary reported last."""
+        if self.canary.poll() is None:
+            with contextlib.suppress(OSError, ValueError):
+                self.sample()
+            self.canary.kill()
         self.canary.wait()
-        self.canary.stdout.close()
-        for fd in self.fds:
+        if not self.canary.stdout.closed:
+            self.canary.stdout.close()
+        for fd in [*self.soft_fds, *([self.ctrl_fd] if self.ctrl_fd is not None else [])]:
             os.close(fd)
-        self.fds = []
+        self.soft_fds, self.ctrl_fd = [], None
 
 
 def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> str:
@@ -413,11 +472,14 @@ PERIOD_S = 0.01
 # made the controller miss one (its own wake-up latency).
 OVERRUN_TOL_S = 0.002
 # After the rig's last burst: its slowest input (20 ms cycle) is lost after 3 cycles,
-# 60 ms, and the next task sends the safe commands; the rest is room for a machine
-# that holds the controller between computing a command and sending it.
-SAFE_AFTER_S = 0.3
+# 60 ms, and the next task sends the safe commands (the rest: a period and the stamps).
+# SAFE_LATEST_S holds on any machine: a controller never safe by then fails.
+SAFE_AFTER_S, SAFE_LATEST_S = 0.1, 1.0
 # Periods the controller may have missed before the rig's first sample (its start).
 OVERRUN_START_SLACK = 2
+# A controller on the CPU for this share of a stretch this long, the canary on time,
+# does not yield (its 10 ms task takes a few % of the emulated vCPU).
+HOG_SHARE, HOG_MIN_S = 0.8, 0.05
 # A machine is quiet (hil.py _quiet) while the witnesses saw it take at most this from
 # the controller and the rig sent its bursts at most this far apart.
 QUIET_LOST_MS, QUIET_RIG_GAP_S = 50.0, 0.05
@@ -436,15 +498,26 @@ def _quiet(sent_at: list[float], machine: MachineLog, lo: float, hi: float) -> t
     return quiet, f"the machine took {lost_ms:.0f} ms from the controller, the rig's largest gap {gap_ms:.0f} ms"
 
 
+def _judge_hogging(machine: MachineLog, failed: list[str]) -> None:
+    """A controller that keeps the CPU (HOG_SHARE of HOG_MIN_S or more, the canary on
+    time): on the one-vCPU VM it starves the rig, which then looks like a busy machine,
+    so this is judged on its own."""
+    for a, b in hogged(machine, HOG_MIN_S, HOG_SHARE)[:1]:
+        failed.append(f"the controller held the CPU for {HOG_SHARE:.0%} or more of {1000 * (b - a):.0f} ms "
+                      f"from {a:.2f} s (the machine not stalled): a task that does not yield")
+
+
 def _judge_timing(sent_at: list[float], pt_at: list[float], machine: MachineLog, lo: float, hi: float,
                   failed: list[str], unsure: list[str]) -> list[tuple[float, float]]:
     """The stretches of [lo, hi] where rig and controller were both on time, where a
     gap in the controller's PtCmd counts only if the machine explains it. A gap it does
     not explain is a failure (the controller went silent) on a quiet machine (_quiet),
     and unjudged on a busy one."""
-    ctrl, silent = controller_windows(pt_at, lo, hi, ON_TIME_GAP_S, machine)
+    quiet, how = _quiet(sent_at, machine, lo, hi)
+    # On a busy machine every PtCmd gap ends a stretch: a loss the witnesses missed may
+    # have timed the inputs out.
+    ctrl, silent = controller_windows(pt_at, lo, hi, ON_TIME_GAP_S, machine, split_unexplained=not quiet)
     if silent:
-        quiet, how = _quiet(sent_at, machine, lo, hi)
         where = failed if quiet else unsure
         gaps = ", ".join(f"{1000 * (b - a):.0f} ms from {a:.2f} s ({1000 * lost:.0f} ms explained)"
                          for a, b, lost in silent[:3]) + (f" and {len(silent) - 3} more" if len(silent) > 3 else "")
@@ -452,15 +525,21 @@ def _judge_timing(sent_at: list[float], pt_at: list[float], machine: MachineLog,
     return intersect(on_time_windows(sent_at, lo, hi, ON_TIME_GAP_S), ctrl)
 
 
+def _safe_from(seen: list[dict], t_from: float) -> bool:
+    """Every command after t_from (s) safe: no torque, the clutch open, work mode 0; and
+    at least one PtCmd and one AuxCmd there."""
+    pt = [d for d in seen if d["t"] > t_from and "tm_trq_req_dNm" in d]
+    aux = [d for d in seen if d["t"] > t_from and "work_mode" in d]
+    return bool(pt) and bool(aux) and all(
+        d["tm_trq_req_dNm"] == 0 and d["isg_trq_req_dNm"] == 0 and d["eng_trq_req_dNm"] == 0 and d["clutch_req"] == 0
+        for d in pt) and all(d["work_mode"] == 0 for d in aux)
+
+
 def _realtime_once(iface: str, seconds: float) -> dict:
     """One run of check_realtime; its verdict is INCONCLUSIVE when the machine never let
     rig and controller keep time together for DRIVE_WINDOW_S."""
     codec = FrameCodec()
     burst = _Burst(codec)
-    obs = _raw_can(iface, (_PTCMD, _AUXCMD, _VCU_STATUS))
-    feed = _raw_can(iface, ())  # sends only
-    proc = start_controller(iface, "realtime")
-    witness = _Witness(proc.pid)
     seen: list[dict] = []  # decoded controller commands, with "t" since the start
     sent_at: list[float] = []  # the rig's own send times (since the start)
     obs_counts: dict[str, int] = {}
@@ -471,11 +550,20 @@ def _realtime_once(iface: str, seconds: float) -> dict:
         "ECU_Status": {}, "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330},
         "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
     }
-    try:
+    with contextlib.ExitStack() as stack:
+        # The witness first, so the controller's start-up is witnessed; the controller
+        # stopped before the witness and the sockets close, however the loop ends.
+        witness = stack.enter_context(_Witness())
+        obs = stack.enter_context(_raw_can(iface, (_PTCMD, _AUXCMD, _VCU_STATUS)))
+        feed = stack.enter_context(_raw_can(iface, ()))  # sends only
+        proc = start_controller(iface, "realtime")
+        witness.attach(proc.pid)
+        stopped_report: list[str] = []
+        stack.callback(lambda: stopped_report or stopped_report.append(_stop(proc)))
         status_flags = 0
         t_start = time.monotonic()
         t_next = t_start
-        while (now := time.monotonic()) < t_start + seconds + 1.2:
+        while (now := time.monotonic()) < t_start + seconds + SAFE_LATEST_S + 0.5:
             witness.sample()
             if now < t_start + seconds and now >= t_next:
                 # The driver's foot is off the accelerator for the first 0.5 s, and when the
@@ -483,10 +571,12 @@ def _realtime_once(iface: str, seconds: float) -> dict:
                 # lost source it drives only once it has seen it released (R4).
                 lift = now - t_start < RELEASED_AT_START_S or status_flags & RELEASE_FLAG
                 frames["DRV_Pedal"]["acc_pedal_pml"] = 0.0 if lift else 20.0
+                sent = 0
                 for name, sig in frames.items():
-                    with contextlib.suppress(OSError):  # a full queue: the gap shows in sent_at
-                        feed.send(burst.frame(name, sig))
-                sent_at.append(now - t_start)
+                    with contextlib.suppress(OSError):  # a full queue: the burst is not on time
+                        sent += feed.send(burst.frame(name, sig)) > 0
+                if sent == len(frames):
+                    sent_at.append(now - t_start)
                 t_next = _next_burst(t_next, now)
             wait_s = min(0.002, t_next - time.monotonic()) if now < t_start + seconds else 0.002
             select.select([obs], [], [], max(0.0, wait_s))
@@ -504,11 +594,9 @@ def _realtime_once(iface: str, seconds: float) -> dict:
                     frames["TMC_Status"]["tm_trq_act_dNm"] = d["tm_trq_req_dNm"]
                     frames["ISG_Status"]["isg_trq_act_dNm"] = d["isg_trq_req_dNm"]
                     frames["ECU_Status"]["eng_trq_act_dNm"] = d["eng_trq_req_dNm"]
-    finally:
-        witness.close()
-        report = _stop(proc)
-        obs.close()
-        feed.close()
+        stopped_report.append(_stop(proc))
+        witness.sample()
+    report = stopped_report[0]
     report = report.strip()
     stats = _report_stats(report)
     machine = witness.log(t_start)
@@ -523,14 +611,18 @@ def _realtime_once(iface: str, seconds: float) -> dict:
     # Torque is looked for where it is judged: inside the stretches on time.
     torque_on_time = any(d["tm_trq_req_dNm"] > 0 for d in seen if "tm_trq_req_dNm" in d
                          and any(a <= d["t"] <= b for a, b in on_time if b - a >= DRIVE_WINDOW_S))
+    _judge_hogging(machine, failed)
+    # After the rig's last burst the controller loses its inputs and must send the safe
+    # commands: no torque, the clutch open, work mode 0. From SAFE_AFTER_S plus what the
+    # machine took from it then, on a quiet machine; from SAFE_LATEST_S, on any.
     last_burst = sent_at[-1] if sent_at else seconds
-    after = [d for d in seen if d["t"] > last_burst + SAFE_AFTER_S]
-    safe_after = bool(after) and all(
-        d.get("tm_trq_req_dNm", 0) == 0 and d.get("eng_trq_req_dNm", 0) == 0 for d in after if "tm_trq_req_dNm" in d
-    ) and any(d.get("work_mode") == 0 for d in after if "work_mode" in d)
+    lost_after = machine_lost_s(machine, last_burst, last_burst + SAFE_LATEST_S)
+    safe_from = last_burst + SAFE_AFTER_S + lost_after
+    safe_after = _safe_from(seen, safe_from)
+    safe_late = _safe_from(seen, last_burst + SAFE_LATEST_S)
     stopped = "stopped by SIGTERM" in report
     gap_ms = round(1000.0 * max((b - a for a, b in itertools.pairwise(sent_at)), default=0.0), 1)
-    machine_lost_ms = round(1000.0 * machine_lost_s(machine, 0.0, seconds + 1.2), 1)
+    machine_lost_ms = round(1000.0 * machine_lost_s(machine, 0.0, seconds + SAFE_LATEST_S + 0.5), 1)
     if longest(on_time) < DRIVE_WINDOW_S:
         unsure.append(f"the machine never kept time for {DRIVE_WINDOW_S} s between {lo:g} s and {hi:g} s (rig and "
                       f"controller both within {ON_TIME_GAP_S * 1000:g} ms for at most {longest(on_time):.2f} s; "
@@ -546,8 +638,14 @@ def _realtime_once(iface: str, seconds: float) -> dict:
         quiet, how = _quiet(sent_at, machine, 0.0, seconds)
         (failed if quiet else unsure).append(f"the controller missed {overruns} periods, the machine explains "
                                              f"{allowed}; {how}" + ("" if quiet else ": not judged"))
-    if not safe_after:
-        failed.append(f"commands not all zero with work mode 0 from {SAFE_AFTER_S:g} s after the rig's last burst")
+    if not safe_late:
+        failed.append(f"commands not safe (torque 0, clutch open, work mode 0) from {SAFE_LATEST_S:g} s after the "
+                      "rig's last burst")
+    elif not safe_after:
+        quiet, how = _quiet(sent_at, machine, last_burst - 0.1, last_burst + SAFE_LATEST_S)
+        (failed if quiet else unsure).append(
+            f"commands not safe from {safe_from - last_burst:.2f} s after the rig's last burst ({SAFE_AFTER_S:g} s "
+            f"and {1000 * lost_after:.0f} ms the machine took); {how}" + ("" if quiet else ": not judged"))
     if not stopped:
         failed.append("the controller did not report a clean stop on SIGTERM")
     return {
@@ -564,6 +662,7 @@ def _realtime_once(iface: str, seconds: float) -> dict:
         "machine_lost_ms": machine_lost_ms,
         "stamps_replaced": obs_counts.get("replaced", 0),
         "observer_dropped": obs_counts.get("dropped", 0),
+        "canary_fifo": witness.canary_fifo,
         "steps": stats.get("steps"),
         "controller_report": report,
     }
@@ -664,18 +763,29 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "BMS_Status": {"soc_c01pct": 50.0, "pack_v_dV": 330}, "BMS_Limits": {"p_dis_max_hW": 100, "p_chg_max_hW": 60},
     }
     burst = _Burst(codec)
-    obs = _raw_can(iface, (_PTCMD, _AUXCMD))
-    feed = _raw_can(iface, ())  # sends only
     seen: list = []
     obs_counts: dict[str, int] = {}  # _drain's
     sent_at: list[float] = []  # the healthy feed's send times
-    tx0 = _tx_packets(iface)  # nothing but the controller sends until it is up
-    proc = subprocess.Popen([str(program), "--iface", iface, "--clock", "realtime", "--quiet"],
-                            stderr=subprocess.PIPE, text=True)
-    witness = _Witness(proc.pid)
     flood = None
     flooder_exit = None
-    try:
+    with contextlib.ExitStack() as stack:
+        witness = stack.enter_context(_Witness())  # first: the controller's start is witnessed
+        obs = stack.enter_context(_raw_can(iface, (_PTCMD, _AUXCMD)))
+        feed = stack.enter_context(_raw_can(iface, ()))  # sends only
+        tx0 = _tx_packets(iface)  # nothing but the controller sends until it is up
+        proc = subprocess.Popen([str(program), "--iface", iface, "--clock", "realtime", "--quiet"],
+                                stderr=subprocess.PIPE, text=True)
+        witness.attach(proc.pid)
+        stopped_report: list[str] = []
+
+        def stop() -> None:  # the flooder, then the controller (continued first, if held)
+            if flood is not None and flood.poll() is None:
+                flood.kill()
+                flood.wait(5.0)
+            if not stopped_report:
+                stopped_report.append(_stop(proc))
+
+        stack.callback(stop)
         t_up = time.monotonic() + 5.0
         while not seen and time.monotonic() < t_up and proc.poll() is None:
             time.sleep(0.005)
@@ -707,27 +817,21 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
                 flood.terminate()
                 flood.wait(5.0)
             if now >= t_next:
+                sent = 0
                 for name, sig in healthy.items():
-                    try:
-                        feed.send(burst.frame(name, sig))
-                        fed += 1
-                    except OSError:  # ENOBUFS under the flood: not on the bus
-                        pass
-                sent_at.append(now)
+                    with contextlib.suppress(OSError):  # ENOBUFS under the flood: not on the bus
+                        sent += feed.send(burst.frame(name, sig)) > 0
+                fed += sent
+                if sent == len(healthy):  # a burst not all on the bus is not on time
+                    sent_at.append(now)
                 t_next = _next_burst(t_next, now)
             _drain(obs, seen, obs_counts)
             time.sleep(0.002)
-    finally:
-        if flood is not None and flood.poll() is None:
-            flood.kill()
-            flood.wait(5.0)
-        witness.close()
-        report = _stop(proc)  # continued first, if an exception came while it was held
+        stop()
+        witness.sample()
         time.sleep(0.05)
         _drain(obs, seen, obs_counts)
-        obs.close()
-        feed.close()
-    report = report.strip()
+    report = stopped_report[0].strip()
     st = _report_stats(report)
     offered = _tx_packets(iface) - tx0 - st.get("tx_frames", 0)  # frames others put on the bus
     lost = offered - st.get("rx_frames", 0)
@@ -789,6 +893,7 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
     counted = failed if dropped == 0 else unsure
     if dropped:
         unsure.append(f"the rig's observer dropped {dropped} of the controller's frames (held off the CPU)")
+    _judge_hogging(machine, failed)
     _judge_timing(rel_sent, rel_pt, machine, 0.1, t_flood - t0, counted, unsure)
     calm = _judge_timing(rel_sent, rel_pt, machine, t_resume - t0 + 0.05, t_stop - t0, counted, unsure)
     calm = intersect(calm, [(t_calm - t0, t_stop - t0)])
@@ -819,6 +924,7 @@ def _port_flood_and_stop(iface: str, program: Path, flood_s: float, cangen: bool
         "rx_bad_e2e": st.get("rx_bad_e2e"),
         "stamps_replaced": obs_counts.get("replaced", 0),
         "observer_dropped": obs_counts.get("dropped", 0),
+        "canary_fifo": witness.canary_fifo,
         "ptcmd_per_10ms": rates,
         "steps": st.get("steps"),
         "overruns": st.get("overruns"),

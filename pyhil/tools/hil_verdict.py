@@ -88,8 +88,8 @@ def overall(verdicts: Sequence[str], strict: bool) -> bool:
 
 
 # What the machine took from the controller, from two witnesses (pyhil/tools/hil.py):
-# - stalls: a canary process on SCHED_FIFO 99 that wakes every 2 ms and reports each
-#   wake-up more than 1 ms late. Above everyone, it is late only when nobody could
+# - stalls: a canary process on SCHED_FIFO 99 that wakes every 10 ms and reports each
+#   wake-up more than 2 ms late. Above everyone, it is late only when nobody could
 #   run: an emulated vCPU descheduled by the host, a late timer, the kernel's limit on
 #   real-time tasks. A controller busy in a long task does not delay it.
 # - delays: the controller's cumulative run_delay (/proc/PID/schedstat, time runnable
@@ -105,10 +105,12 @@ Delay = tuple[float, int]  # (t_s, run_delay_ns)
 class MachineLog:
     stalls: Sequence[Stall] = ()
     delays: Sequence[Delay] = ()
+    cpu: Sequence[tuple[float, int]] = ()  # (t_s, the controller's CPU time ns): hogged() only
 
     def shifted(self, t0: float) -> MachineLog:
         """The same log with times since t0."""
-        return MachineLog([(a - t0, b - t0) for a, b in self.stalls], [(t - t0, d) for t, d in self.delays])
+        return MachineLog([(a - t0, b - t0) for a, b in self.stalls], [(t - t0, d) for t, d in self.delays],
+                          [(t - t0, c) for t, c in self.cpu])
 
 
 def _waited_s(delays: Sequence[Delay], a: float, b: float) -> float:
@@ -131,29 +133,57 @@ def machine_lost_s(log: MachineLog, a: float, b: float) -> float:
 Gap = tuple[float, float, float]  # (from_s, to_s, machine_lost_s)
 
 
-def controller_windows(times: Sequence[float], lo: float, hi: float, max_gap_s: float,
-                       log: MachineLog) -> tuple[list[Window], list[Gap]]:
+def controller_windows(times: Sequence[float], lo: float, hi: float, max_gap_s: float, log: MachineLog,
+                       split_unexplained: bool = False) -> tuple[list[Window], list[Gap]]:
     """Like on_time_windows for the controller's own frames, but a gap splits a window
     only where the machine explains it (it held the controller for all of the gap beyond
     `max_gap_s`); the gaps it does not explain come back separately: the controller went
-    silent by itself, a failure however the machine did."""
+    silent by itself. The edges count as gaps too: from lo to the first frame, from the
+    last to hi (no frame at all is one silence over [lo, hi]). With split_unexplained
+    (a busy machine, whose witnesses may miss a loss) every gap splits."""
     inside = [t for t in times if lo <= t <= hi]
-    windows: list[Window] = []
     unexplained: list[Gap] = []
+
+    def explained(a: float, b: float) -> bool:
+        if b - a <= max_gap_s:
+            return True
+        lost = machine_lost_s(log, a, b)
+        if lost >= b - a - max_gap_s:
+            return True
+        unexplained.append((a, b, lost))
+        return False
+
+    edges = [lo, *inside, hi] if inside else [lo, hi]
+    explained(edges[0], edges[1])
+    windows: list[Window] = []
     start = None
     for prev, t in itertools.pairwise(inside):
-        if t - prev > max_gap_s:
-            lost = machine_lost_s(log, prev, t)
-            if lost >= t - prev - max_gap_s:  # the machine's gap: the window ends here
-                if start is not None:
-                    windows.append((start, prev))
-                    start = None
-                continue
-            unexplained.append((prev, t, lost))
-        start = prev if start is None else start
+        ok = explained(prev, t)  # and an unexplained gap recorded
+        if t - prev <= max_gap_s or (not ok and not split_unexplained):
+            start = prev if start is None else start
+        elif start is not None:  # the gap ends the window
+            windows.append((start, prev))
+            start = None
+    if inside:
+        explained(edges[-2], edges[-1])
     if start is not None:
         windows.append((start, inside[-1]))
+    unexplained.sort()
     return windows, unexplained
+
+
+def hogged(log: MachineLog, min_s: float, share: float) -> list[Window]:
+    """The stretches of at least min_s between two samples in which the controller used
+    at least `share` of the wall time on the CPU while the canary saw no stall: a task
+    that does not yield (on the one-vCPU VM it starves the rig, which then looks like a
+    busy machine). CPU time the host took during a stall is charged to whoever ran, so
+    a stretch with a stall is not counted."""
+    out: list[Window] = []
+    for (t0, c0), (t1, c1) in itertools.pairwise(log.cpu):
+        busy = t1 - t0 >= min_s and (c1 - c0) * 1e-9 >= share * (t1 - t0)
+        if busy and not any(lo < t1 and hi > t0 for lo, hi in log.stalls):
+            out.append((t0, t1))
+    return out
 
 
 def explained_overruns(log: MachineLog, period_s: float, tol_s: float, merge_s: float = 0.001) -> int:

@@ -164,7 +164,7 @@ int32_t hal_linux_open(const char *iface, hal_clock_t clock, volatile const sig_
         fprintf(stderr, "vcu: bind to %s: %s\n", iface, strerror(errno));
         return HAL_ERR_IFACE;
     }
-    (void)clock_gettime(CLOCK_MONOTONIC, &next_deadline);
+    tick_started = 0; /* the tick grid starts at the first hal_tick_wait */
     return 0;
 }
 
