@@ -21,6 +21,8 @@ class Bench:
         self.override: dict[str, dict[str, float]] = {}
         self.corrupt: set[str] = set()
         self.freeze_counter: set[str] = set()
+        self.loop: dict[str, int] = {}  # message -> L: a stuck sender replaying its last L frames
+        self.sent: dict[str, list[bytes]] = {}
         self.set(soc=soc, v=v, acc=0.0, brk=brk)
         self.step()  # key on with the accelerator released (the safety layer asks it)
         self.set(acc=acc)
@@ -75,6 +77,11 @@ class Bench:
                     continue  # lost on the bus: the sender's counter has moved on all the same
                 if name in self.corrupt:
                     data = bytes([data[0] ^ 0x01]) + data[1:]
+                history = self.sent.setdefault(name, [])
+                if name in self.loop:
+                    data = history[-self.loop[name]]  # the oldest of the loop goes round again
+                history.append(data)
+                del history[:-16]
                 self.vcu.rx_frame(fid, data)
             sent = self.vcu.task_10ms()
             self.t_ms += 10

@@ -467,9 +467,9 @@ CLUTCHED = {"clutch_closed": 1, "eng_on": 1}
 
 def test_engine_speed_cross_check_counts_up_and_down_and_holds_until_released():
     """R4b (docs/safety.md): with the clutch closed 3 steps and more, an ECU speed more
-    than 150 rpm off the shaft for 10 steps of an up/down counter is
-    ENG_SPEED_IMPLAUSIBLE: one agreeing step takes one back (5 off, 1 on, 5 off is 9,
-    not yet), the next one off sets it and the clutch opens. It then holds while the
+    than 150 rpm off the shaft for 10 steps (a count of 3 up per step off, 1 down per
+    agreeing step, to 30) is ENG_SPEED_IMPLAUSIBLE: 5 off, 1 on, 5 off is 29, not yet;
+    the next one off sets it and the clutch opens. It then holds while the
     accelerator is pressed and clears once it is released."""
     layer = Layer()
     for _ in range(4):
@@ -478,7 +478,7 @@ def test_engine_speed_cross_check_counts_up_and_down_and_holds_until_released():
     for eng in [1700] * 5 + [1500] + [1700] * 5:
         o = layer.step(CLUTCHED, acc_pedal_pml=300, eng_spd_rpm=eng)
         assert o.clutch_closed and not o.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE
-    assert layer.s.eng_spd_run == 9
+    assert layer.s.eng_spd_run == 29
     o = layer.step(CLUTCHED, acc_pedal_pml=300, eng_spd_rpm=1700)
     assert o.fault_flags & Fault.ENG_SPEED_IMPLAUSIBLE
     assert not o.clutch_closed and not o.eng_on
@@ -606,10 +606,19 @@ def test_power_and_torque_follow_p_equals_t_omega():
     assert LIB.vcu_test_fxp_trq_from_power_dNm(10472, 1000) == round(10472 / omega * 10)
     assert LIB.vcu_test_fxp_trq_from_power_dNm(10472, 0) == 0
     assert LIB.vcu_test_fxp_trq_from_power_dNm(-5000, 0) == 0
-    # the speed is clamped to 10^6 rpm, so the product cannot overflow 64 bits
     top = LIB.vcu_test_fxp_power_W(32767, 1000000)
-    assert LIB.vcu_test_fxp_power_W(32767, I32_MAX) == top
     assert top < I32_MAX and top == pytest.approx(3276.7 * 1e6 * 2 * math.pi / 60, rel=1e-5)
+    # saturated at the int32 ends, without overflowing 64 bits on the way (UBSan in
+    # make sanitize: the old speed clamp let 2^31 * 10^6 * 10472 overflow)
+    for trq, rpm, want in (
+        (32767, I32_MAX, I32_MAX),
+        (I32_MAX, I32_MAX, I32_MAX),
+        (I32_MIN, I32_MAX, I32_MIN),
+        (I32_MIN, I32_MIN, I32_MAX),
+        (I32_MAX, -1000000, I32_MIN),
+        (1, I32_MAX, 22488448),
+    ):
+        assert LIB.vcu_test_fxp_power_W(trq, rpm) == want, (trq, rpm)
 
 
 def lut(xs: list[int], ys: list[int], x: int) -> int:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 from bench import VEH, Bench
 
+from pyhil.can.codec import FrameCodec
 from pyhil.controller import EnergyMode, Fault, Vcu, WorkMode
 
 
@@ -60,6 +61,54 @@ def test_bad_checksum_or_counter(bench, fault):
     o = bench.step(1)
     assert o["faults"] & Fault.PEDAL_LOST, "three consecutive bad frames: source lost"
     assert bench.vcu.rx_stats()["bad_e2e"] >= 3
+
+
+@pytest.mark.parametrize("loop", [1, 2, 3, 4, 8, 9, 12, 13])
+def test_a_stuck_sender_replaying_its_last_frames_loses_its_source(bench, loop):
+    """A drive motor controller stuck re-sending its last `loop` frames (two mailboxes
+    going round: counters 5, 6, 5, 6...; its speed and torque frozen): each frame is
+    authentic, but a loop of up to 13 frames steps out of sequence once a turn. The
+    source is lost within the timeout plus the fault frames and stays lost however long
+    the loop goes on (it was valid 3 tasks in 4 before: a frame out of sequence
+    re-synchronised the counter, and the next one was taken as fresh)."""
+    bench.loop["TMC_Status"] = loop
+    lost = []
+    for _ in range(300):  # 3 s
+        lost.append(bool(bench.step()["faults"] & Fault.TM_LOST))
+    assert lost.index(True) <= 4, "lost within 40 ms (the 3-cycle timeout, or 3 bad frames)"
+    assert all(lost[lost.index(True) :]), "never fresh again while the loop goes on"
+    assert bench.step()["tm_trq_req_dNm"] == 0
+
+
+def test_a_loop_of_14_frames_looks_like_lost_frames(bench):
+    """The limit of a 4-bit counter stepping by up to 3: a loop of 14 frames advances it
+    by 1 (13 times) and 3 (once a turn), like a sender that loses two frames in 14. It
+    passes (docs/faults.md says so); the content checks (speed plausibility, torque
+    monitoring) are what is left against it."""
+    bench.loop["TMC_Status"] = 14
+    assert not any(bench.step()["faults"] & Fault.TM_LOST for _ in range(100))
+
+
+def test_a_counter_jump_needs_13_frames_in_sequence(lib):
+    """After an authentic frame ahead of the sequence (4 to 8 steps: a sender reset, a
+    loop), the source counts again only at the 16 - e2e_max_counter_step = 13th frame in
+    sequence; a repeated or older frame neither re-synchronises nor starts the count
+    again, and a sender silent past its timeout is taken at its first frame."""
+    vcu, codec = Vcu(lib), FrameCodec()
+
+    def send(c: int) -> bool:
+        return vcu.rx_frames([codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}, counter=c)]) == 1
+
+    assert [send(c) for c in (0, 1, 2)] == [True] * 3
+    assert not send(7), "a jump of 5: rejected"
+    taken = [send(c % 16) for c in range(8, 8 + 13)]
+    assert taken == [False] * 12 + [True], "trusted again at the 13th in sequence"
+    assert not send(2) and not send(4), "older, repeated: rejected"
+    assert send(5), "... and the sequence goes on from the last accepted frame (4, no re-sync)"
+    assert not send(5) and send(6), "a repeat costs one frame, not a re-synchronisation"
+    for _ in range(4):
+        vcu.task_10ms()  # 40 ms without a CHS_Speed frame: past its 30 ms timeout
+    assert send(13), "silent past its timeout: a new sequence at its first frame"
 
 
 def test_speed_lost_uses_motor_speed(bench):

@@ -534,16 +534,16 @@ def test_speed_plausibility_threshold_and_sources(vcu):
 
 
 def test_speed_implausibility_holds_and_recovers_in_the_detection_time(vcu):
-    """Implausible for 300 steps stays flagged (the up/down counter is capped, it does
-    not wrap: vcu_step.c #104); agreeing again clears it after exactly as many steps as
-    detection took, 10 (the cap: #105; the count down: #108)."""
+    """Implausible for 300 steps stays flagged (the count is capped, it does not wrap);
+    agreeing again clears it after three times as many steps as detection took, 30
+    (3 up per step off, 1 down per agreeing step: vcu_debounce)."""
     start(vcu, 50.0, 32.81)
     bad = Inputs(soc_pct=50, veh_spd_kmh=60.0, tm_spd_rpm=1000)
     flags = [bool(vcu.step(bad).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(300)]
     assert flags == [False] * 9 + [True] * 291
     good = Inputs(soc_pct=50, veh_spd_kmh=32.81, tm_spd_rpm=1000)
-    flags = [bool(vcu.step(good).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(12)]
-    assert flags == [True] * 9 + [False] * 3
+    flags = [bool(vcu.step(good).fault_flags & Fault.SPEED_IMPLAUSIBLE) for _ in range(32)]
+    assert flags == [True] * 29 + [False] * 3
 
 
 def test_pedal_range_ends_at_100_percent_and_the_brake_is_clamped(vcu):
@@ -816,6 +816,22 @@ def test_missed_ticks_count_in_time_and_a_huge_overrun_loses_every_source(lib, c
     assert vcu.tick_missed(2**32 - 1) == 0
     vcu.task_10ms()
     assert vcu.last_outputs().fault_flags & 0x1FF == 0x1FF, "a huge overrun loses every source"
+
+
+def test_status_keeps_its_100_ms_cycle_after_49_7_days(lib, codec):
+    """2^32 ms is no multiple of 100: a schedule taken from a free-running millisecond
+    count sent VCU_Status and VCU_Diag never again after it wrapped (outside review);
+    the phase is kept modulo the cycle."""
+    vcu = Vcu(lib)
+    uptime_ms = 0
+    while uptime_ms < 2**32:
+        assert vcu.tick_missed(6554) == 0  # the most one call ages (65.54 s)
+        uptime_ms += 65540
+    for t in range(0, 300, 10):
+        feed(vcu, codec, t, soc=50.0)  # past the jump: every source fresh again
+    sent = [{fid for fid, _ in feed(vcu, codec, t, soc=50.0)} for t in range(300, 1300, 10)]
+    assert sum(0x300 in ids for ids in sent) == 10, "VCU_Status once in every 10 tasks"
+    assert sum(0x301 in ids for ids in sent) == 10, "VCU_Diag with it"
 
 
 def test_rx_frames_returns_how_many_it_accepted(lib, codec):

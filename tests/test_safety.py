@@ -212,11 +212,18 @@ def test_motor_torque_within_the_reported_limits(lib):
 
 
 def test_drive_torque_rate_is_limited_but_braking_is_not(lib):
+    """Decoded torques are in Nm: the rate is drive_rate_max_dNm_per_step / 10 per step
+    (this compared with 1500 Nm, ten times the rate, before the outside review). Full
+    brake after the ramp: drive torque gone in one step, far beyond the rate."""
+    rate_Nm = Vcu.default_calib(lib).drive_rate_max_dNm_per_step / 10
     b = Bench(lib, soc=50.0, v=20.0, acc=0.0)
     b.step(5)
     b.set(acc=100.0)
-    torques = [drive_torque(b.step(1)) for _ in range(10)]
-    assert all(b - a <= 1500.0 + 1e-6 for a, b in zip([0, *torques], torques, strict=False))
+    torques = [drive_torque(b.step(1)) for _ in range(20)]
+    assert all(b - a <= rate_Nm + 0.1 for a, b in zip([0, *torques], torques, strict=False))
+    assert torques[-1] > 5 * rate_Nm, "it did ramp up"
+    b.set(acc=0.0, brk=100.0)
+    assert drive_torque(b.step(1)) <= 0, "the fall to braking is not rate-limited"
 
 
 def test_torque_monitoring_detects_a_motor_that_does_not_follow(lib):
@@ -288,7 +295,8 @@ CALIB_BREAKS = [
     ({"soc_jump_confirm_frames": 0}, "soc_jump_confirm_frames"), ({"spd_plaus_steps": 0}, "spd_plaus_steps"),
     ({"eng_spd_plaus_steps": 0}, "eng_spd_plaus_steps"), ({"trq_mon_steps": 0}, "trq_mon_steps"),
     ({"regen_spd_min_rpm": -1}, "regen_spd_min_rpm"), ({"clutch_hold_min_rpm": 1201}, "clutch_hold_min_rpm"),
-    ({"drive_rate_max_dNm_per_step": 0}, "drive_rate"), ({"charge_spd_max_c01kmh": 301}, "charge_spd_max"),
+    ({"drive_rate_max_dNm_per_step": 0}, "drive_rate"),
+    ({"regen_v_min_c01kmh": 40}, "charge_spd_max_c01kmh <= regen_v_min"),
     ({"eng_spd_plaus_rpm": 0}, "eng_spd_plaus_rpm"),
     # the safety envelope, one step outside each bound
     ({"pedal_deadband_pml": 21}, "pedal_deadband_pml <= 20"), ({"pedal_both_pml": 101}, "pedal_both_pml <= 100"),
@@ -305,6 +313,12 @@ CALIB_BREAKS = [
     ({"spd_plaus_steps": 51}, "spd_plaus_steps <= 50"),
     ({"soc_jump_confirm_frames": 51}, "soc_jump_confirm_frames <= 50"),
     ({"regen_spd_min_rpm": 301}, "regen_spd_min_rpm <= 300"),
+    # ... and the input checks that could be switched off (outside review: 65535)
+    ({"spd_plaus_c01kmh": 1001}, "spd_plaus_c01kmh <= 1000"),
+    ({"spd_plaus_c01kmh": 0}, "0 < spd_plaus_c01kmh"),
+    ({"soc_jump_max_c01pct": 1001}, "soc_jump_max_c01pct <= 1000"),
+    ({"soc_jump_max_c01pct": 0}, "0 < soc_jump_max_c01pct"),
+    ({"charge_spd_max_c01kmh": 101}, "charge_spd_max_c01kmh <= 100"),
 ]
 
 
@@ -321,7 +335,7 @@ def test_each_condition_of_the_calibration_check_is_enforced(lib, change, named)
 # included, in two calibrations: every upper edge at once, every lower edge at once.
 CALIB_EDGES_HIGH = {
     "soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4200, "v_clutch_regen_min_c01kmh": 3800,
-    "regen_pedal_fade_end_pml": 1000, "apu_pwr_min_hW": 450, "eta_elec_pct": 100, "charge_spd_max_c01kmh": 300,
+    "regen_pedal_fade_end_pml": 1000, "apu_pwr_min_hW": 450, "eta_elec_pct": 100, "charge_spd_max_c01kmh": 100,
     "clutch_hold_min_rpm": 1200,  # = eng_spd_min_rpm
     # the safety envelope
     "pedal_deadband_pml": 20, "pedal_both_pml": 100, "drive_rate_max_dNm_per_step": 2000, "bms_pwr_tol_hW": 20,
@@ -329,6 +343,8 @@ CALIB_EDGES_HIGH = {
     "eng_spd_plaus_rpm": 300, "eng_spd_plaus_steps": 25, "eng_spd_max_rpm": 2100, "rx_timeout_cycles": 5,
     "e2e_max_counter_step": 3, "e2e_fault_frames": 10, "spd_plaus_steps": 50, "soc_jump_confirm_frames": 50,
     "regen_spd_min_rpm": 300,
+    "spd_plaus_c01kmh": 1000,
+    "soc_jump_max_c01pct": 1000,
 }
 CALIB_EDGES_LOW = {
     "regen_trq_max_dNm": 0, "eta_elec_pct": 50, "drive_rate_max_dNm_per_step": 1, "eng_spd_plaus_rpm": 1,
@@ -338,6 +354,7 @@ CALIB_EDGES_LOW = {
     "trq_mon_tol_pct": 0,
     # the safety envelope: the engine full-load map starts at 650 rpm
     "eng_spd_min_rpm": 650, "clutch_hold_min_rpm": 300, "brk_trq_max_Nm": 5700,
+    "spd_plaus_c01kmh": 1, "soc_jump_max_c01pct": 1,
 }
 
 
@@ -363,6 +380,10 @@ REVIEW_F4_CALIBRATIONS = [
     {"eng_spd_plaus_rpm": 65535},  # R4b off
     {"rx_timeout_cycles": 255},  # pedal loss found after 2.55 s
     {"e2e_max_counter_step": 14},  # every alive-counter step but 0 and 15 accepted
+    # the second outside review: input checks switched off
+    {"spd_plaus_c01kmh": 65535},  # wheel versus motor speed never implausible
+    {"soc_jump_max_c01pct": 65535},  # any SoC step taken
+    {"charge_spd_max_c01kmh": 60000, "regen_v_min_c01kmh": 60000, "regen_v_full_c01kmh": 60001},  # charge at 600 km/h
 ]
 
 

@@ -218,10 +218,11 @@ def test_torque_monitoring_tolerance_edges():
 
 
 @pytest.mark.parametrize("machine", ["tm", "isg", "eng"])
-def test_torque_monitoring_detects_in_exactly_its_steps_and_recovers_as_long(machine):
-    """Detection after trq_mon_steps deviating steps, not one earlier; the counter is
-    capped there, so after a long deviation it takes as many agreeing steps again
-    before the fault can clear (with the accelerator released), for each machine."""
+def test_torque_monitoring_detects_in_exactly_its_steps_and_recovers_in_three_times_as_long(machine):
+    """Detection after trq_mon_steps deviating steps, not one earlier; the count (3 up
+    per deviating step, 1 down per agreeing one) is capped there, so after a long
+    deviation it takes 3 * trq_mon_steps agreeing steps before the fault can clear (with
+    the accelerator released), for each machine."""
     n = CAL.trq_mon_steps
     s = released_layer()
     for _ in range(3):
@@ -232,10 +233,32 @@ def test_torque_monitoring_detects_in_exactly_its_steps_and_recovers_as_long(mac
         flags.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
     assert flags.index(True) == n - 1, "detected at the n-th deviating step"
     back = []
-    for k in range(2 * n):  # the driver presses once, then releases
+    for k in range(4 * n):  # the driver presses once, then releases
         s.rx(acc_pedal_pml=300 if k == 0 else 0)
         back.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
-    assert back.index(False) == n - 1, "cleared once the counter is back at 0"
+    assert back.index(False) == 3 * n - 1, "cleared once the count is back at 0"
+
+
+@pytest.mark.parametrize(
+    ("pattern", "within"), [((True, False), 3), ((True, False, False), 9), ((True,) * 2 + (False,) * 8, None)]
+)
+def test_torque_monitoring_catches_a_deviation_present_part_of_the_time(pattern, within):
+    """A motor wildly off every other step (or every third) is TORQUE_MON within 3
+    (9) times the steps a constant deviation takes; a count of +1 and -1 never found
+    the first (outside review: 20 s at +2000 Nm every other step, no fault). Off in 2
+    steps of 10 is below the quarter the count accumulates and is not found (docs/safety.md)."""
+    n = CAL.trq_mon_steps
+    s = released_layer()
+    for _ in range(3):
+        s.step({}, {})
+    flags = []
+    for k in range(30 * n):
+        s.rx(tm_trq_act_dNm=20000 if pattern[k % len(pattern)] else 0)
+        flags.append(bool(s.tx().fault_flags & Fault.TORQUE_MON))
+    if within is None:
+        assert not any(flags)
+    else:
+        assert any(flags) and flags.index(True) < within * n
 
 
 def test_torque_monitoring_envelope_follows_the_newest_command():
@@ -295,10 +318,12 @@ def test_engine_speed_check_starts_three_steps_after_the_clutch_closes():
 
 def test_engine_speed_check_edge_and_up_down_counter():
     """A difference of exactly eng_spd_plaus_rpm agrees; a disagreement every other
-    step never adds up (the counter goes down on agreeing steps)."""
+    step adds up (3 up, 1 down), one in four does not (the count goes down on agreeing
+    steps)."""
     assert not any(clutched([CAL.eng_spd_plaus_rpm]))
     assert not any(clutched([-CAL.eng_spd_plaus_rpm]))
-    assert not any(clutched([CAL.eng_spd_plaus_rpm + 1, 0]))
+    assert any(clutched([CAL.eng_spd_plaus_rpm + 1, 0]))
+    assert not any(clutched([CAL.eng_spd_plaus_rpm + 1, 0, 0, 0]))
     assert any(clutched([-CAL.eng_spd_plaus_rpm - 1]))
 
 
@@ -581,7 +606,7 @@ def test_torque_fault_clears_with_the_accelerator_exactly_at_the_deadband():
     assert s.tx().fault_flags & Fault.TORQUE_MON
     s.rx(acc_pedal_pml=300)  # the driver's press after the fault
     s.tx()
-    for _ in range(CAL.trq_mon_steps):
+    for _ in range(3 * CAL.trq_mon_steps):
         s.rx(acc_pedal_pml=CAL.pedal_deadband_pml)
         o = s.tx()
     assert o.fault_flags & Fault.TORQUE_MON == 0
@@ -710,7 +735,7 @@ def test_a_second_torque_fault_needs_its_own_press_and_release():
     episode()
     s.rx(acc_pedal_pml=300)  # the driver's press, then the release: cleared
     s.tx()
-    for _ in range(n):
+    for _ in range(3 * n):
         s.rx(acc_pedal_pml=0)
         o = s.tx()
     assert o.fault_flags & Fault.TORQUE_MON == 0

@@ -272,21 +272,36 @@ static uint8_t model_rx(fz_model_t *m, uint32_t id, const uint8_t *data, uint8_t
     memcpy(s->payload, data, dlc);
     if (info->e2e != 0u) {
         const uint8_t counter = (uint8_t)(data[dlc - 2u] >> 4);
-        const uint8_t step = (uint8_t)((uint32_t)(counter - s->last_counter) & 0x0Fu);
-        /* the sender moved on while nothing arrived: a new sequence */
-        const uint8_t restart = (uint8_t)((s->seen == 0u) || (s->age_ms > timeout_ms(m, (uint32_t)k)));
-        const uint8_t counter_ok =
-            (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= m->cal->e2e_max_counter_step)));
+        const uint32_t step = (uint32_t)(counter - s->last_counter) & 0x0Fu;
+        const uint32_t max_step = m->cal->e2e_max_counter_step;
         const uint8_t crc_ok = (uint8_t)(data[dlc - 1u] == crc8(id, data, dlc));
-        if ((crc_ok == 0u) || (counter_ok == 0u)) {
+        /* the sender fell silent past the timeout: its counter moved on, a new sequence */
+        const uint8_t restart = (uint8_t)((s->seen == 0u) || (s->quiet_ms > timeout_ms(m, (uint32_t)k)));
+        if (crc_ok != 0u) {
+            s->quiet_ms = 0u;
+        }
+        const uint8_t next = (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= max_step)));
+        if ((crc_ok == 0u) || (next == 0u)) {
             m->n_bad_e2e++;
             s->bad_run = (s->bad_run < 255u) ? (uint8_t)(s->bad_run + 1u) : s->bad_run;
-            if (crc_ok != 0u) {
-                s->last_counter = counter; /* authentic but out of sequence: resynchronise */
+            if ((crc_ok != 0u) && (step > max_step) && (step <= 8u)) {
+                /* authentic, jumped ahead: follow it, trust it after 16 - max_step in order */
+                s->last_counter = counter;
+                s->seq_wait = (uint8_t)(16u - max_step);
             }
             return 0u;
         }
         s->last_counter = counter;
+        if (restart != 0u) {
+            s->seq_wait = 0u;
+        } else if (s->seq_wait > 0u) {
+            s->seq_wait--;
+            if (s->seq_wait > 0u) {
+                return 0u;
+            }
+        } else {
+            /* trusted */
+        }
     }
     s->bad_run = (decode(m, (uint32_t)k, data) != 0u) ? 0u : 255u;
     s->age_ms = 0u;
@@ -298,7 +313,9 @@ static void model_age(fz_model_t *m, uint64_t ms)
 {
     for (uint32_t k = 0u; k < FZ_RX_COUNT; k++) {
         const uint64_t a = (uint64_t)m->slot[k].age_ms + ms;
+        const uint64_t q = (uint64_t)m->slot[k].quiet_ms + ms;
         m->slot[k].age_ms = (uint16_t)((a > 65535u) ? 65535u : a);
+        m->slot[k].quiet_ms = (uint16_t)((q > 65535u) ? 65535u : q);
     }
 }
 

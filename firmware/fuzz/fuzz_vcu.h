@@ -59,7 +59,9 @@ typedef enum {
 /* The model's record of one received message. */
 typedef struct {
     uint8_t seen;
+    uint16_t quiet_ms; /* since the last authentic frame */
     uint8_t last_counter;
+    uint8_t seq_wait; /* in-order frames still needed after a jump */
     uint8_t bad_run;
     uint16_t age_ms;
     uint8_t have_payload; /* a frame of the right length was given (HOLD repeats it) */

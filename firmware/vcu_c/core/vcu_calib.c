@@ -53,7 +53,7 @@ typedef struct {
     const char *rule;
 } calib_rule_t;
 
-#define CALIB_RULES 34u
+#define CALIB_RULES 37u
 
 /* The engine full-load map's speed range: R4 and R6 judge engine torque by it, and it
  * holds its end values outside (vcu_lut), so it describes nothing beyond them. */
@@ -147,6 +147,15 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
         {(uint8_t)((c->spd_plaus_steps >= 1u) && (c->spd_plaus_steps <= 50u)), "1 <= spd_plaus_steps <= 50"},
         {(uint8_t)((c->soc_jump_confirm_frames >= 1u) && (c->soc_jump_confirm_frames <= 50u)),
          "1 <= soc_jump_confirm_frames <= 50"},
+        /* ... and none of these checks can be switched off: a wheel speed 10 km/h off
+         * the motor's is wrong, a SoC step of 10 % between two BMS_Status frames (20 ms)
+         * is no measurement, and a plug-in charge event needs the bus at a standstill
+         * (1 km/h covers the wheel speed's noise), not below 600 km/h. */
+        {(uint8_t)((c->spd_plaus_c01kmh > 0u) && (c->spd_plaus_c01kmh <= 1000u)),
+         "0 < spd_plaus_c01kmh <= 1000"},
+        {(uint8_t)((c->soc_jump_max_c01pct > 0u) && (c->soc_jump_max_c01pct <= 1000u)),
+         "0 < soc_jump_max_c01pct <= 1000"},
+        {(uint8_t)(c->charge_spd_max_c01kmh <= 100u), "charge_spd_max_c01kmh <= 100"},
     };
     for (uint32_t i = 0u; i < CALIB_RULES; i++) {
         r[i] = rules[i];

@@ -98,6 +98,37 @@ static uint32_t timeout_ms(const vcu_t *v, uint32_t idx)
     return (uint32_t)phsb_msgs[idx].cycle_ms * v->cal.rx_timeout_cycles;
 }
 
+/* An alive counter's step from the last accepted frame (modulo 16). */
+typedef enum {
+    E2E_IN_SEQUENCE, /* 1 .. max_step: the next frame, or up to max_step - 1 lost */
+    E2E_STALE,       /* 0 (repeated) or more than 8 (behind: older than the last) */
+    E2E_AHEAD        /* max_step + 1 .. 8: the counter jumped forward */
+} e2e_seq_t;
+
+static e2e_seq_t e2e_classify(uint8_t step, uint8_t max_step)
+{
+    e2e_seq_t seq = E2E_STALE;
+    if ((step >= 1u) && (step <= max_step)) {
+        seq = E2E_IN_SEQUENCE;
+    } else if ((step > max_step) && (step <= 8u)) {
+        seq = E2E_AHEAD;
+    } else {
+        /* repeated or behind */
+    }
+    return seq;
+}
+
+/* In-sequence frames needed after a jump before the source counts again. A stuck
+ * sender replaying a loop of L frames (5, 6, 5, 6...) steps out of sequence once per
+ * turn unless the loop looks in sequence (L >= 17 - max_step); a loop stepping behind
+ * is stale and never re-synchronises, one jumping ahead (L >= 9) brings L - 1 frames in
+ * sequence per turn. Waiting for 16 - max_step of them rejects every loop the counter
+ * can reveal; longer loops look like lost frames to any 4-bit counter. */
+static uint8_t e2e_resync_frames(uint8_t max_step)
+{
+    return (uint8_t)(16u - max_step);
+}
+
 int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
 {
     if (v == NULL) {
@@ -129,26 +160,43 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
     if (info->e2e != 0u) { /* GCOVR_EXCL_BR_LINE: every input is E2E-protected */
         const uint8_t counter = vcu_e2e_counter(buf, dlc);
         const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
-        /* A new sequence starts with the first frame ever and after a timeout (the
-         * sender's counter moved on while nothing arrived). */
+        /* A new sequence starts with the first frame ever and after the sender fell
+         * silent for longer than the timeout (its counter moved on while nothing
+         * arrived); a sender that goes on with stale frames never restarts one. */
         const uint8_t restart =
-            (uint8_t)((slot->seen == 0u) || (slot->age_ms > timeout_ms(v, (uint32_t)idx)));
-        const uint8_t counter_ok =
-            (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= v->cal.e2e_max_counter_step)));
+            (uint8_t)((slot->seen == 0u) || (slot->quiet_ms > timeout_ms(v, (uint32_t)idx)));
         const uint8_t checksum_ok = (uint8_t)(buf[dlc - 1u] == vcu_e2e_checksum(id, buf, dlc));
-        if ((checksum_ok == 0u) || (counter_ok == 0u)) {
+        if (checksum_ok != 0u) {
+            slot->quiet_ms = 0u;
+        }
+        const e2e_seq_t seq =
+            (restart != 0u) ? E2E_IN_SEQUENCE : e2e_classify(step, v->cal.e2e_max_counter_step);
+        if ((checksum_ok == 0u) || (seq != E2E_IN_SEQUENCE)) {
             v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
             if (slot->bad_run < UINT8_MAX) {
                 slot->bad_run++;
             }
-            /* An authentic frame out of sequence (a lost burst) re-synchronises the
-             * counter; a frame with a bad checksum is foreign and changes nothing. */
-            if (checksum_ok != 0u) {
+            /* An authentic frame ahead of the sequence (a sender reset, a lost burst)
+             * re-synchronises the counter, and the source counts again only after a
+             * run in sequence. A frame with a bad checksum is foreign, a repeated or
+             * older one stale: neither changes the sequence. */
+            if ((checksum_ok != 0u) && (seq == E2E_AHEAD)) {
                 slot->last_counter = counter;
+                slot->seq_wait = e2e_resync_frames(v->cal.e2e_max_counter_step);
             }
             return VCU_ERR_REJECTED;
         }
         slot->last_counter = counter;
+        if (restart != 0u) {
+            slot->seq_wait = 0u;
+        } else if (slot->seq_wait > 0u) {
+            slot->seq_wait--;
+            if (slot->seq_wait > 0u) {
+                return VCU_ERR_REJECTED; /* authentic and in sequence, not yet trusted */
+            }
+        } else {
+            /* in sequence and trusted */
+        }
     }
     /* A frame whose content says "faulted" still refreshes timing; it is just not valid. */
     slot->bad_run = (decode(v, idx, buf) != 0u) ? 0u : UINT8_MAX;
@@ -223,7 +271,7 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
     phsb_vcu_auxcmd_pack(buf, &aux);
     tx_put(v, &v->tx[TX_SLOT_AUXCMD], PHSB_MSG_VCU_AUXCMD, buf);
     v->tx_len = (uint8_t)(TX_SLOT_AUXCMD + 1u);
-    if ((v->time_ms % PHSB_VCU_STATUS_CYCLE_MS) == 0u) {
+    if (v->status_phase_ms == 0u) {
         const phsb_vcu_status_t st = {
             .soc_used_c01pct = out->soc_used_c01pct,
             .fault_flags = out->fault_flags,
@@ -248,11 +296,19 @@ static void tx_build(vcu_t *v, const vcu_outputs_t *out)
     }
 }
 
+/* The status schedule's phase, kept modulo its cycle: a free-running millisecond count
+ * wraps after 49.7 days at a value no multiple of 100, and status would never go out
+ * again. */
+static void advance_status_phase(vcu_t *v, uint32_t ms)
+{
+    v->status_phase_ms = (v->status_phase_ms + (ms % PHSB_VCU_STATUS_CYCLE_MS)) % PHSB_VCU_STATUS_CYCLE_MS;
+}
+
 static void age_slots(vcu_t *v, uint32_t ms)
 {
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
-        const uint32_t age = (uint32_t)v->rx[i].age_ms + ms;
-        v->rx[i].age_ms = sat_u16_u32(age);
+        v->rx[i].age_ms = sat_u16_u32((uint32_t)v->rx[i].age_ms + ms);
+        v->rx[i].quiet_ms = sat_u16_u32((uint32_t)v->rx[i].quiet_ms + ms);
     }
 }
 
@@ -271,7 +327,7 @@ int32_t vcu_task_10ms(vcu_t *v)
     (void)vcu_step(v, &in, &out); /* cannot fail: arguments checked above */
     v->tx_next = 0u;
     tx_build(v, &out); /* sets tx_len */
-    v->time_ms += VCU_STEP_MS;
+    advance_status_phase(v, VCU_STEP_MS);
     return VCU_OK;
 }
 
@@ -286,7 +342,7 @@ int32_t vcu_tick_missed(vcu_t *v, uint32_t periods)
     /* Ages saturate at 65.535 s, far beyond any timeout: clamp the product first. */
     const uint32_t ms = ((periods < 6554u) ? periods : 6554u) * VCU_STEP_MS;
     age_slots(v, ms);
-    v->time_ms += ms;
+    advance_status_phase(v, ms);
     return VCU_OK;
 }
 

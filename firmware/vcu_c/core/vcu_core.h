@@ -113,9 +113,11 @@ typedef struct {
 
 /* Supervision state of one received message. */
 typedef struct {
-    uint16_t age_ms; /* since the last good frame (saturating) */
+    uint16_t age_ms;   /* since the last good frame (saturating) */
+    uint16_t quiet_ms; /* since the last authentic frame, good or not (saturating) */
     uint8_t last_counter;
-    uint8_t bad_run; /* consecutive bad frames */
+    uint8_t bad_run;  /* consecutive bad frames */
+    uint8_t seq_wait; /* in-sequence frames still needed after a counter jump */
     uint8_t seen;
 } vcu_rx_slot_t;
 
@@ -180,7 +182,7 @@ typedef struct {
     uint32_t rx_unknown_frames;
     uint32_t rx_bad_length_frames;
     uint32_t rx_bad_e2e_frames;
-    uint32_t time_ms;
+    uint32_t status_phase_ms; /* 0 .. the VCU_Status cycle - 10: status goes out at 0 */
     uint8_t tx_counter[PHSB_MSG_COUNT];
     vcu_frame_t tx[VCU_TX_QUEUE_LEN];
     uint8_t tx_len;
@@ -200,7 +202,9 @@ int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal);
 int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
 
 /* Frame level. Frames of unknown identifier, wrong length or failing the alive
- * counter / checksum check are counted and dropped (VCU_ERR_REJECTED). */
+ * counter / checksum check are counted and dropped (VCU_ERR_REJECTED). After an alive
+ * counter that jumped ahead, the frames in sequence that follow are dropped too, not
+ * counted, until the 16 - e2e_max_counter_step-th (docs/faults.md). */
 int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
 int32_t vcu_task_10ms(vcu_t *v);
 /* The port missed this many 10 ms periods (an overrun): the receive supervision ages

@@ -68,13 +68,15 @@ static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
     return (den == 0) ? 0 : vcu_sat_i64(((int64_t)x * num) / den);
 }
 
-/* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. The speed is
- * clamped to +-1,000,000 rpm (far beyond any machine) so the triple product fits
- * int64: 2^31 * 2^20 * 2^14 < 2^63. */
+/* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. T * rpm fits int64
+ * (at most 2^62); beyond +-2^40 the power saturates int32 anyway (2^31 W needs 2.1e11),
+ * so the product is clamped there and the last factor keeps it in int64 (2^40 * 2^14). */
 static inline int32_t vcu_power_W(int32_t trq_dNm, int32_t spd_rpm)
 {
-    const int64_t n = vcu_clamp_i32(spd_rpm, -1000000, 1000000);
-    return vcu_sat_i64(((int64_t)trq_dNm * n * 10472) / 1000000);
+    const int64_t lim = INT64_C(1099511627776); /* 2^40 */
+    const int64_t p = (int64_t)trq_dNm * spd_rpm;
+    const int64_t p_clamped = (p > lim) ? lim : ((p < -lim) ? -lim : p);
+    return vcu_sat_i64((p_clamped * 10472) / 1000000);
 }
 
 /* Torque for a power at a speed (dNm); zero at standstill, where no power flows.
@@ -118,6 +120,35 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
      * stopped, x < x[last] when it ran to the end. So 0 < x - x0 <= dx < 2^16 and
      * |dy| < 2^16: the quotient is within [y0, y1]. */
     return y0 + (int32_t)(((int64_t)dy * ((int64_t)x - x0)) / dx);
+}
+
+/* Fault debouncing, shared by the plausibility checks and the torque monitors: a
+ * deviating sample adds VCU_DEBOUNCE_UP, an agreeing one takes 1, and the count stops
+ * at VCU_DEBOUNCE_UP * limit_steps, where the fault stands. A constant deviation stands
+ * after limit_steps samples, and one present in more than 1 sample of
+ * VCU_DEBOUNCE_UP + 1 still accumulates (a count of +1 and -1 never saw one present
+ * every other sample); leaving the cap takes VCU_DEBOUNCE_UP * limit_steps agreeing
+ * samples. */
+#define VCU_DEBOUNCE_UP 3u
+
+static inline uint8_t vcu_debounce_cap(uint8_t limit_steps)
+{
+    const uint32_t cap = VCU_DEBOUNCE_UP * (uint32_t)limit_steps;
+    return (cap > UINT8_MAX) ? UINT8_MAX : (uint8_t)cap;
+}
+
+static inline uint8_t vcu_debounce(uint8_t run, uint8_t deviates, uint8_t limit_steps)
+{
+    const uint32_t cap = vcu_debounce_cap(limit_steps);
+    uint32_t next = run;
+    if (deviates != 0u) {
+        next = ((next + VCU_DEBOUNCE_UP) < cap) ? (next + VCU_DEBOUNCE_UP) : cap;
+    } else if (next > 0u) {
+        next--;
+    } else {
+        /* agreeing and at rest */
+    }
+    return (uint8_t)next;
 }
 
 #endif /* VCU_FXP_H */

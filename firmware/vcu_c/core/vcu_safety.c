@@ -107,8 +107,9 @@ static int16_t hist_max(const int16_t h[HIST_LEN])
 }
 
 /* One machine's torque monitoring: the actual must lie within the span of the last
- * commands (the transport delay is one to two steps) plus a tolerance; an up/down
- * counter debounces it. Returns 1 when the machine deviates persistently. */
+ * commands (the transport delay is one to two steps) plus a tolerance, debounced
+ * (vcu_debounce: a deviation present in more than a quarter of the samples counts). Returns 1 when the
+ * machine deviates persistently. */
 static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t act_dNm, uint8_t fresh,
                            const vcu_calib_t *cal)
 {
@@ -119,16 +120,9 @@ static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t a
             (int32_t)cal->trq_mon_tol_dNm +
             vcu_muldiv(vcu_max_i32(vcu_abs_i32(lo), vcu_abs_i32(hi)), cal->trq_mon_tol_pct, 100);
         const uint8_t off = (uint8_t)((act_dNm < (lo - tol)) || (act_dNm > (hi + tol)));
-        if (off != 0u) {
-            /* Capped at the threshold: recovery takes as long as detection. */
-            *run = (*run < cal->trq_mon_steps) ? (uint8_t)(*run + 1u) : *run;
-        } else if (*run > 0u) {
-            *run = (uint8_t)(*run - 1u);
-        } else {
-            /* agreeing and at rest */
-        }
+        *run = vcu_debounce(*run, off, cal->trq_mon_steps);
     }
-    return (uint8_t)(*run >= cal->trq_mon_steps);
+    return (uint8_t)(*run >= vcu_debounce_cap(cal->trq_mon_steps));
 }
 
 /* A latched fault clears only on a release of the accelerator that follows a press seen
@@ -171,16 +165,9 @@ static void monitor_engine_speed(vcu_safety_t *s, const vcu_calib_t *cal, const 
 {
     if ((s->clutch_prev != 0u) && (s->clutch_steps >= HIST_LEN) && (has(in, VCU_SRC_ENG) != 0u)) {
         const int32_t diff = vcu_abs_i32((int32_t)in->eng_spd_rpm - in->tm_spd_rpm);
-        if (diff > (int32_t)cal->eng_spd_plaus_rpm) {
-            /* Capped at the threshold: recovery takes as long as detection. */
-            s->eng_spd_run =
-                (s->eng_spd_run < cal->eng_spd_plaus_steps) ? (uint8_t)(s->eng_spd_run + 1u) : s->eng_spd_run;
-        } else if (s->eng_spd_run > 0u) {
-            s->eng_spd_run = (uint8_t)(s->eng_spd_run - 1u);
-        } else {
-            /* agreeing */
-        }
-        if (s->eng_spd_run >= cal->eng_spd_plaus_steps) {
+        s->eng_spd_run = vcu_debounce(s->eng_spd_run, (uint8_t)(diff > (int32_t)cal->eng_spd_plaus_rpm),
+                                      cal->eng_spd_plaus_steps);
+        if (s->eng_spd_run >= vcu_debounce_cap(cal->eng_spd_plaus_steps)) {
             s->eng_spd_fault = 1u;
         }
     } else if ((s->eng_spd_fault != 0u) && (released != 0u) && (s->eng_spd_fault_pressed != 0u)) {

@@ -92,18 +92,10 @@ static uint16_t supervise_speed(vcu_t *v, const vcu_inputs_t *in, uint32_t *faul
         spd_ok = 0u;
     }
     if ((spd_ok != 0u) && (tm_ok != 0u)) {
-        if (abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal.spd_plaus_c01kmh) {
-            /* Capped at the threshold, so recovery takes as long as detection. */
-            if (v->spd_implaus_run < v->cal.spd_plaus_steps) {
-                v->spd_implaus_run++;
-            }
-        } else if (v->spd_implaus_run > 0u) {
-            v->spd_implaus_run--;
-        } else {
-            /* agreeing */
-        }
+        const uint8_t off = (uint8_t)(abs_diff_u16(in->veh_spd_c01kmh, from_motor) > v->cal.spd_plaus_c01kmh);
+        v->spd_implaus_run = vcu_debounce(v->spd_implaus_run, off, v->cal.spd_plaus_steps);
     }
-    if (v->spd_implaus_run >= v->cal.spd_plaus_steps) {
+    if (v->spd_implaus_run >= vcu_debounce_cap(v->cal.spd_plaus_steps)) {
         v->spd_implaus = 1u;
     } else if (v->spd_implaus_run == 0u) {
         v->spd_implaus = 0u;
