@@ -4,6 +4,7 @@ is argparse's usage error (exit 2, one line), never a traceback later."""
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 
@@ -15,5 +16,10 @@ def output_dir(text: str) -> Path:
         if p.exists():
             if not p.is_dir():
                 raise argparse.ArgumentTypeError(f"{p} exists and is not a folder: give a folder for the results")
+            # Nothing is made before the run: a folder that could not be failed at its end.
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise argparse.ArgumentTypeError(
+                    f"{p} is not writable (read-only or not yours): give a folder for the results you can write"
+                )
             break
     return path

@@ -106,7 +106,11 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
           f"{n_sw} energy-mode switch{'' if n_sw == 1 else 'es'}, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
     print(f"wrote {args.out}/{written}" + (f", {report}" if report else ""))
-    return 0 if s["complete"] else 130
+    if not s["complete"]:
+        return 130
+    # Like `pyhil faults` and `pyhil regress`: a run whose own verdict failed is no success.
+    failed = bool(s["safety_violations"]) or (s.get("fault_verdicts") is not None and not s.get("faults_pass"))
+    return 1 if failed else 0
 
 
 def cmd_faults(args: argparse.Namespace) -> int:

@@ -196,3 +196,48 @@ def test_tools_are_subcommands():
     for name in ("hil", "golden", "bench", "mutation"):
         r = pyhil_cmd(name, "--help")
         assert r.returncode == 0 and r.stdout.startswith(f"usage: pyhil {name}"), r.stderr
+
+
+def test_run_fails_when_its_own_verdict_fails(tmp_path):
+    """A fault scenario whose expectation fails (a detection within 10 ms that takes
+    40 ms) makes `pyhil run` exit 1, as `pyhil faults` does; it exited 0 (new-user
+    trial)."""
+    text = (ROOT / "scenarios" / "faults" / "crc.toml").read_text()
+    assert "detect_within_ms = 40" in text
+    p = tmp_path / "crc_strict.toml"
+    p.write_text(text.replace("detect_within_ms = 40", "detect_within_ms = 10"))
+    r = pyhil_cmd("run", str(p), "--out", str(tmp_path / "o"), "--no-report")
+    assert r.returncode == 1, r.stdout + r.stderr
+    r = pyhil_cmd("run", str(ROOT / "scenarios" / "faults" / "crc.toml"), "--out", str(tmp_path / "o2"), "--no-report")
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_an_out_folder_that_cannot_be_written_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    """An --out under a read-only file system (or a folder not the user's) is refused
+    before the run, in argparse's one line; it was a traceback at the end (OSError:
+    Read-only file system)."""
+    import os
+
+    from pyhil import argtypes
+
+    real_access = os.access
+    monkeypatch.setattr(argtypes.os, "access", lambda p, mode: False if Path(p) == tmp_path else real_access(p, mode))
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", str(short_scenario(tmp_path)), "--out", str(tmp_path / "o" / "deeper")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path} is not writable" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_socketcan_hint_fits_the_kernel():
+    """No SocketCAN in the kernel (EAFNOSUPPORT): `ip link add` cannot help, say so;
+    a missing interface: how to make it."""
+    import errno
+
+    from pyhil.can.transport import socketcan_hint
+
+    none = socketcan_hint("vcan9", OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol"))
+    assert "no SocketCAN" in none and "ip link" not in none and "make hil" in none
+    missing = socketcan_hint("vcan9", OSError(errno.ENODEV, "No such device"))
+    assert "ip link add vcan9 type vcan" in missing

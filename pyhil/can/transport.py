@@ -27,6 +27,7 @@ program is started and then waited for until it reports on stderr that it runs.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import select
 import subprocess
@@ -142,11 +143,21 @@ def open_bus(interface: str, channel: str, bitrate: int, **kw) -> can.BusABC:
             return can.Bus(interface=interface, channel=channel, **kw)
         return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kw)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
-        hint = ""
-        if interface == "socketcan":
-            hint = (f" (does {channel} exist and is it up? `ip link add {channel} type vcan; "
-                    f"ip link set up {channel}`, or run `make hil`, which makes one)")
+        hint = socketcan_hint(channel, exc) if interface == "socketcan" else ""
         raise CanRigError(f"cannot open {interface}:{channel}: {exc}{hint}") from None
+
+
+def socketcan_hint(channel: str, exc: BaseException) -> str:
+    """What to do when a SocketCAN channel does not open."""
+    errno_ = getattr(exc, "errno", None)
+    if errno_ is None and isinstance(exc.__context__, OSError):
+        errno_ = exc.__context__.errno  # python-can wraps the OSError
+    if errno_ == errno.EAFNOSUPPORT or "Address family not supported" in str(exc):
+        return (" (this kernel has no SocketCAN: as root, `modprobe can-raw vcan` if it has the modules; "
+                "else `make hil` runs the vcan suite scenarios/hil and the HIL checks in a QEMU VM "
+                "with its own vcan0, docs/hil.md)")
+    return (f" (does {channel} exist and is it up? as root: `ip link add {channel} type vcan; "
+            f"ip link set up {channel}`)")
 
 
 class VirtualController(threading.Thread):
@@ -221,9 +232,9 @@ class CanTransport:
             try:
                 return RawSocketCan(self.channel, wake_ids=(AUXCMD_ID,))
             except OSError as exc:
-                raise CanRigError(f"cannot open socketcan:{self.channel}: {exc} (does {self.channel} exist and "
-                                  f"is it up? `ip link add {self.channel} type vcan; ip link set up "
-                                  f"{self.channel}`, or run `make hil`, which makes one)") from None
+                raise CanRigError(
+                    f"cannot open socketcan:{self.channel}: {exc}{socketcan_hint(self.channel, exc)}"
+                ) from None
         return PythonCanPort(open_bus(self.interface, self.channel, self.bitrate))
 
     def _start_node(self) -> None:
