@@ -82,13 +82,15 @@ def test_clutch_opening_and_regen_hold_thresholds_are_inclusive(vcu):
 
 
 def test_clutch_stays_closed_up_to_the_engine_maximum_speed(vcu):
-    """Open above the engine's maximum speed, not at it (vcu_energy.c #42)."""
-    v_max = 2100 / RPM_PER_KMH
+    """Open above the engine's maximum speed (eng_spd_max_rpm, 2050), not at it
+    (vcu_energy.c: vcu_clutch_next)."""
+    top = vcu.calib.eng_spd_max_rpm
+    v_max = top / RPM_PER_KMH
     start(vcu, 50.0, 50.0)
     assert enter(vcu, at(50.0, soc_pct=50, acc_pedal_pct=5), 5).clutch_closed
-    inp = Inputs(soc_pct=50, veh_spd_kmh=v_max, tm_spd_rpm=2100, acc_pedal_pct=5)
+    inp = Inputs(soc_pct=50, veh_spd_kmh=v_max, tm_spd_rpm=top, acc_pedal_pct=5)
     assert settle(vcu, inp, 3).clutch_closed
-    assert not settle(vcu, replace(inp, tm_spd_rpm=2101), 3).clutch_closed
+    assert not settle(vcu, replace(inp, tm_spd_rpm=top + 1), 3).clutch_closed
 
 
 def test_pedals_at_the_deadband_give_no_demand(vcu):

@@ -4,6 +4,7 @@ port's system-call structures (the socket itself needs a kernel with CAN: `make 
 from __future__ import annotations
 
 import ctypes
+import errno
 import platform
 
 import can
@@ -47,8 +48,10 @@ def test_a_socketcan_bus_that_cannot_be_opened_is_a_clear_error(tmp_path):
     try:
         ports.RawSocketCan("vcan-none-9").shutdown()
         pytest.skip("this kernel has CAN and an interface of that name")
-    except OSError:
-        pass
-    with pytest.raises(CanRigError, match=r"cannot open socketcan:vcan-none-9: .*ip link add vcan-none-9 type vcan"):
+    except OSError as exc:
+        no_can = exc.errno == errno.EAFNOSUPPORT
+    # no SocketCAN in the kernel: `ip link add` cannot help; else: how to make it
+    hint = r"this kernel has no SocketCAN.*make hil" if no_can else r"ip link add vcan-none-9 type vcan"
+    with pytest.raises(CanRigError, match=r"cannot open socketcan:vcan-none-9: .*" + hint):
         CanTransport("socketcan:vcan-none-9", tmp_path / "out", attach=True)
     assert not (tmp_path / "out").exists()

@@ -168,6 +168,26 @@ def test_energy_mode_sequence(vcu):
     assert o.energy_mode == EM.EV
 
 
+def test_clutch_opens_inside_the_engine_map_and_recloses_100_rpm_below(vcu, area):
+    """The clutch opens above eng_spd_max_rpm, 50 rpm inside the full-load map's end
+    (2100 rpm: beyond it the engine gives nothing), and closes again only 100 rpm below
+    that: at the map's end a bus cruising at 70 km/h ran its engine on and off and was
+    stopped by torque monitoring (new-user trial)."""
+    top = vcu.calib.eng_spd_max_rpm
+    assert top == 2050
+
+    def at(rpm):
+        v = rpm / area.rpm(1.0)
+        return settle(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=rpm, acc_pedal_pct=5.0), 3)
+
+    assert not at(top).clutch_closed, "open, it does not close at the maximum"
+    assert at(top - 100).clutch_closed
+    assert at(top).clutch_closed, "closed, it holds up to the maximum"
+    assert not at(top + 1).clutch_closed
+    assert not at(top - 99).clutch_closed, "re-closing waits for 100 rpm below the maximum"
+    assert at(top - 100).clutch_closed
+
+
 def test_clutch_hysteresis_and_regen_hold(vcu, area):
     def at(v, brk=0.0, acc=5.0):
         return settle(vcu, Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=area.rpm(v),

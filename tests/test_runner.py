@@ -196,3 +196,27 @@ def test_a_cycle_that_moves_off_at_once_is_driven(tmp_path, lib, bus, monkeypatc
     s = Loop(sc, bus, lib=lib).run(tmp_path / "out").summary
     assert s["distance_km"] > 0.04, "the bus drives the ramp"
     assert s["v_err_max_kmh"] < 10.0, "and follows it (a standing bus is 30 km/h behind)"
+
+
+def test_a_cruise_at_70_km_h_keeps_its_drive(tmp_path):
+    """70 km/h turns the shaft at the engine map's last speed, 2100 rpm. With the clutch
+    held there the engine gave its torque on one step and none on the next, torque
+    monitoring stopped the bus and it coasted to a halt (new-user trial: 18 safety
+    monitor violations, 33 km/h behind). Now the clutch opens 50 rpm below and the bus
+    cruises: no violation, no safe stop after key-on, within 3 km/h of the cycle."""
+    rows = ["time_s,speed_kmh"]
+    for t in range(241):
+        v = 0.0 if t < 10 else min(70.0, (t - 10) * 1.2) if t < 80 else 70.0 if t < 200 else max(0.0, 70 - (t - 200) * 2.5)
+        rows.append(f"{t},{v:.1f}")
+    (tmp_path / "c70.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "c70.toml").write_text(
+        f'name = "cruise70"\n[cycle]\npath = "{tmp_path / "c70.csv"}"\n[battery]\nsoc_initial_pct = 50\n'
+    )
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "pyhil", "run", str(tmp_path / "c70.toml"), "--bus", "ideal",
+                        "--out", str(out), "--no-report"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["safety_violations"] == 0 and s["v_err_max_kmh"] < 3.0
+    with (out / "trace.csv").open() as f:
+        assert not any(row["work_mode"] == "SAFE" for row in csv.DictReader(f) if float(row["t_s"]) > 1.0)

@@ -500,19 +500,20 @@ def test_machine_torques_are_clamped_at_exactly_the_reported_limits():
 
 def test_engine_torque_within_its_full_load_curve_at_the_speed_it_turns():
     """Clutch open: at the ECU's speed (1800 rpm -> 779.9 Nm); clutch closed: at the
-    shaft's (2100 rpm -> 668.4 Nm), not at a lagging ECU value."""
+    shaft's (2050 rpm: 5/6 of the way from 779.9 Nm at 1800 to 668.4 Nm at 2100), not at
+    a lagging ECU value."""
     s = released_layer(eng_spd_rpm=1800, isg_trq_gen_max_dNm=9000)
     s.rx(eng_spd_rpm=1800, isg_trq_gen_max_dNm=9000)
     o = s.tx(eng_on=1, eng_spd_req_rpm=1800, eng_trq_dNm=9000, isg_trq_dNm=-9000)
     assert o.eng_trq_dNm == 7799
-    shaft = 2100
+    shaft = 2050
     s = released_layer(tm_spd_rpm=shaft, eng_spd_rpm=shaft)
     clutched_cmd = {"clutch_closed": 1, "eng_on": 1, "eng_spd_req_rpm": shaft}
     for eng in (1500, 3000, 4500, 6000, 7500):  # ramp within R8
         s.step({"tm_spd_rpm": shaft, "eng_spd_rpm": shaft}, dict(clutched_cmd, eng_trq_dNm=eng))
     s.rx(tm_spd_rpm=shaft, eng_spd_rpm=1800)
     o = s.tx(**clutched_cmd, eng_trq_dNm=9000)
-    assert o.clutch_closed == 1 and o.eng_trq_dNm == 6684
+    assert o.clutch_closed == 1 and abs(o.eng_trq_dNm - (7799 + (6684 - 7799) * 250 / 300)) <= 1
 
 
 # Each rule's hit counter counts the steps in which that rule changed a command, and

@@ -13,7 +13,11 @@ const vcu_calib_t vcu_calib_default = {
     .v_clutch_off_c01kmh = 3800u,
     .v_clutch_regen_min_c01kmh = 2000u,
     .eng_spd_min_rpm = VCU_MAP_ENG_SPD_MIN_RPM,
-    .eng_spd_max_rpm = VCU_MAP_ENG_SPD_MAX_RPM,
+    /* 50 rpm inside the full-load map's end: beyond it the engine gives no torque
+     * (the plant's neither), and the shaft speed arrives a step late and in whole rpm.
+     * At the end itself a bus cruising at 70 km/h ran its clutched engine on and off,
+     * and torque monitoring stopped it (new-user trial). */
+    .eng_spd_max_rpm = VCU_MAP_ENG_SPD_MAX_RPM - 50,
     .brk_trq_max_Nm = 6700,
     .pedal_deadband_pml = 5u,
     .td_slew_dNm_per_step = 1000,

@@ -4,6 +4,9 @@
 #include "gen/vcu_maps_gen.h"
 #include "vcu_rules.h"
 
+/* The clutch re-closing hysteresis below eng_spd_max_rpm (rpm). */
+#define CLUTCH_RECLOSE_BAND_RPM 100
+
 uint8_t vcu_energy_initial(uint16_t soc_c01pct, const vcu_calib_t *cal)
 {
     if (soc_c01pct > cal->soc_cd_c01pct) {
@@ -35,7 +38,8 @@ uint8_t vcu_energy_next(uint8_t mode, uint16_t soc_c01pct, uint8_t charge_event,
 uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01kmh, int32_t shaft_rpm,
                         uint8_t braking, const vcu_calib_t *cal)
 {
-    if ((engine_allowed == 0u) || (vcu_abs_i32(shaft_rpm) > cal->eng_spd_max_rpm)) {
+    const int32_t shaft_abs_rpm = vcu_abs_i32(shaft_rpm);
+    if ((engine_allowed == 0u) || (shaft_abs_rpm > cal->eng_spd_max_rpm)) {
         return 0u;
     }
     if (closed != 0u) {
@@ -43,7 +47,10 @@ uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01km
             (uint8_t)((braking != 0u) && (v_c01kmh >= cal->v_clutch_regen_min_c01kmh));
         return (uint8_t)((v_c01kmh >= cal->v_clutch_off_c01kmh) || (hold_for_regen != 0u));
     }
-    return (uint8_t)(v_c01kmh >= cal->v_clutch_on_c01kmh);
+    /* Opened at the engine's maximum, it closes again only CLUTCH_RECLOSE_BAND_RPM
+     * below it: a bus cruising at that speed does not switch the clutch every step. */
+    return (uint8_t)((v_c01kmh >= cal->v_clutch_on_c01kmh) &&
+                     (shaft_abs_rpm <= ((int32_t)cal->eng_spd_max_rpm - CLUTCH_RECLOSE_BAND_RPM)));
 }
 
 int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm, const vcu_calib_t *cal)
