@@ -111,6 +111,58 @@ def test_a_counter_jump_needs_13_frames_in_sequence(lib):
     assert send(13), "silent past its timeout: a new sequence at its first frame"
 
 
+def test_the_alive_counter_edges(lib):
+    """The edges the first mutation sweep of the new counter rules left untested: a jump
+    of 8 is ahead (it re-synchronises and the 13th frame in sequence is the first
+    taken), one of 9 is older (no re-synchronisation: the frame after the last accepted
+    one is taken); silent for exactly the 30 ms timeout is no restart, 40 ms is, and
+    frames with a bad checksum do not end a silence; a restart ends a pending
+    re-synchronisation."""
+    codec = FrameCodec()
+
+    def sender(vcu: Vcu):
+        def send(c: int, good: bool = True) -> bool:
+            fid, data = codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}, counter=c % 16)
+            if not good:
+                data = data[:-1] + bytes([data[-1] ^ 0xFF])
+            return vcu.rx_frames([(fid, data)]) == 1
+
+        return send
+
+    vcu = Vcu(lib)
+    send = sender(vcu)
+    assert send(0) and not send(8), "a jump of 8: ahead"
+    assert [send(c) for c in range(9, 22)] == [False] * 12 + [True]
+
+    vcu = Vcu(lib)
+    send = sender(vcu)
+    assert send(0) and not send(9) and send(1), "a step of 9 is older: the sequence goes on from 0"
+
+    for tasks, restarts in ((3, False), (4, True)):
+        vcu = Vcu(lib)
+        send = sender(vcu)
+        assert send(0)
+        for _ in range(tasks):
+            vcu.task_10ms()
+        assert send(5) == restarts, f"{tasks * 10} ms silent"
+
+    vcu = Vcu(lib)
+    send = sender(vcu)
+    assert send(0)
+    for c in (3, 7, 11):  # foreign frames (bad checksum) during the silence
+        vcu.task_10ms()
+        assert not send(c, good=False)
+    vcu.task_10ms()
+    assert send(5), "40 ms without an authentic frame: a restart"
+
+    vcu = Vcu(lib)
+    send = sender(vcu)
+    assert send(0) and not send(7), "a jump: 13 frames in sequence pending"
+    for _ in range(4):
+        vcu.task_10ms()
+    assert send(2) and send(3), "the sender fell silent: the restart ends the wait"
+
+
 def test_speed_lost_uses_motor_speed(bench):
     bench.drop.add("CHS_Speed")
     o = bench.step(10)
