@@ -24,7 +24,10 @@ class Bench:
         self.loop: dict[str, int] = {}  # message -> L: a stuck sender replaying its last L frames
         self.sent: dict[str, list[bytes]] = {}
         self.set(soc=soc, v=v, acc=0.0, brk=brk)
-        self.step()  # key on with the accelerator released (the safety layer asks it)
+        # Key on with the accelerator released (the safety layer asks it). A sender's
+        # first frame is only its counter's reference: the 20 ms ones count from
+        # their second, at 20 ms.
+        self.step(3)
         self.set(acc=acc)
 
     def set(self, soc=None, v=None, acc=None, brk=None, tm_fault=0) -> None:

@@ -223,8 +223,15 @@ def test_a_batch_counts_only_the_frames_it_accepted():
             codec.encode("BMS_Status", {"soc_c01pct": 50})]
     fid, data = codec.encode("TMC_Status", {"tm_spd_rpm": 0})
     block = [*good, (fid, bytes([data[0] ^ 1]) + data[1:]), (0x7FF, b"\0" * 8), (fid, data[:3])]
-    frames = (RawFrame * len(block))(*(RawFrame(i, len(d), (C.c_uint8 * 8)(*d)) for i, d in block))
-    assert LIB.vcu_rx_frames(ctx, C.cast(frames, C.c_char_p), len(block)) == 3
+
+    def send(block) -> int:
+        frames = (RawFrame * len(block))(*(RawFrame(i, len(d), (C.c_uint8 * 8)(*d)) for i, d in block))
+        return LIB.vcu_rx_frames(ctx, C.cast(frames, C.c_char_p), len(block))
+
+    assert send(good) == 0, "each sender's first frame: its counter's reference, not counted"
+    good = [codec.encode("DRV_Pedal", {"acc_pedal_pml": 0}), codec.encode("CHS_Speed", {"veh_spd_c01kmh": 10}),
+            codec.encode("BMS_Status", {"soc_c01pct": 50})]
+    assert send([*good, *block[3:]]) == 3
     assert stats(ctx) == (1, 1, 1)
 
 

@@ -44,7 +44,9 @@ def test_pedal_timeout_releases_accelerator_holds_brake(bench):
     bench.set(acc=50, brk=0)
     bench.drop.clear()
     o = bench.step(1)
-    assert not o["faults"] & Fault.PEDAL_LOST, "recovers on the first good frame"
+    assert o["faults"] & Fault.PEDAL_LOST, "the first frame after a silence is the counter's reference"
+    o = bench.step(1)
+    assert not o["faults"] & Fault.PEDAL_LOST, "recovers on the next frame in sequence"
 
 
 def test_pedal_loss_while_driving_gives_no_drive_torque(bench):
@@ -89,17 +91,62 @@ def test_a_loop_of_14_frames_looks_like_lost_frames(bench):
     assert not any(bench.step()["faults"] & Fault.TM_LOST for _ in range(100))
 
 
+@pytest.mark.parametrize(
+    ("msg", "every_tasks"),
+    [(m, 4) for m in ("DRV_Pedal", "CHS_Speed", "TMC_Status", "ISG_Status", "ECU_Status")]
+    + [(m, 7) for m in ("TMC_Limits", "ISG_Limits", "BMS_Status", "BMS_Limits")],
+)
+def test_a_frozen_sender_repeating_slower_than_its_timeout_is_never_taken(lib, msg, every_tasks):
+    """One authentic frame sent again and again, each time after a silence longer than
+    the timeout (3 cycles: 40 ms on a 10 ms message, 70 ms on a 20 ms one): a frozen
+    sender, or one that boots, sends its first frame and dies. Each repeat starts a new
+    sequence, and a new sequence's first frame is only the counter's reference; the
+    source is never valid (all 100 frames were taken before)."""
+    vcu, codec = Vcu(lib), FrameCodec()
+    frame = codec.encode(msg, {}, counter=7)
+    taken = 0
+    for k in range(100 * every_tasks):
+        if k % every_tasks == 0:
+            taken += vcu.rx_frames([frame])
+        vcu.task_10ms()
+    assert taken == 0
+
+
+def test_a_frozen_engine_ecu_repeating_slowly_keeps_the_engine_off(bench):
+    """The review's case at system level: the engine ECU frozen (one frame, its speed
+    400 rpm above the shaft) repeated every 40 ms. It was valid 3 tasks in 4: the
+    clutch closed and the engine was fuelled 75 % of the time while the engine-speed
+    cross-check, which needs 3 clutched samples in a row, never sampled. Now the
+    engine side is lost for good: electric limp, the clutch open, no engine torque."""
+    bench.set(v=60, acc=40)
+    bench.step(50)
+    bench.freeze_counter.add("ECU_Status")
+    bench.override["ECU_Status"] = {"eng_spd_rpm": round(VEH.shaft_rpm_from_kmh(60)) + 400}
+    outs = []
+    for k in range(300):  # 3 s
+        if k % 4 == 0:
+            bench.drop.discard("ECU_Status")
+        else:
+            bench.drop.add("ECU_Status")
+        outs.append(bench.step())
+    late = outs[5:]
+    assert all(o["faults"] & Fault.ENG_LOST for o in late)
+    assert all(o["clutch_req"] == 0 and o["eng_trq_req_dNm"] == 0 for o in late)
+    assert outs[-1]["tm_trq_req_dNm"] > 0, "the drive motor still drives"
+
+
 def test_a_counter_jump_needs_13_frames_in_sequence(lib):
     """After an authentic frame ahead of the sequence (4 to 8 steps: a sender reset, a
     loop), the source counts again only at the 16 - e2e_max_counter_step = 13th frame in
     sequence; a repeated or older frame neither re-synchronises nor starts the count
-    again, and a sender silent past its timeout is taken at its first frame."""
+    again, and a sender silent past its timeout is taken at its second frame (the first
+    is the reference)."""
     vcu, codec = Vcu(lib), FrameCodec()
 
     def send(c: int) -> bool:
         return vcu.rx_frames([codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}, counter=c)]) == 1
 
-    assert [send(c) for c in (0, 1, 2)] == [True] * 3
+    assert [send(c) for c in (0, 1, 2)] == [False, True, True], "the first frame is the reference"
     assert not send(7), "a jump of 5: rejected"
     taken = [send(c % 16) for c in range(8, 8 + 13)]
     assert taken == [False] * 12 + [True], "trusted again at the 13th in sequence"
@@ -108,7 +155,7 @@ def test_a_counter_jump_needs_13_frames_in_sequence(lib):
     assert not send(5) and send(6), "a repeat costs one frame, not a re-synchronisation"
     for _ in range(4):
         vcu.task_10ms()  # 40 ms without a CHS_Speed frame: past its 30 ms timeout
-    assert send(13), "silent past its timeout: a new sequence at its first frame"
+    assert not send(13) and send(14), "silent past its timeout: a new reference, then taken"
 
 
 def test_the_alive_counter_edges(lib):
@@ -117,7 +164,7 @@ def test_the_alive_counter_edges(lib):
     taken), one of 9 is older (no re-synchronisation: the frame after the last accepted
     one is taken); silent for exactly the 30 ms timeout is no restart, 40 ms is, and
     frames with a bad checksum do not end a silence; a restart ends a pending
-    re-synchronisation."""
+    re-synchronisation. Each new Vcu takes its first frame as the reference (-1 here)."""
     codec = FrameCodec()
 
     def sender(vcu: Vcu):
@@ -129,38 +176,40 @@ def test_the_alive_counter_edges(lib):
 
         return send
 
-    vcu = Vcu(lib)
-    send = sender(vcu)
+    def fresh() -> tuple[Vcu, object]:
+        vcu = Vcu(lib)
+        send = sender(vcu)
+        assert not send(-1), "a new sequence's first frame: the reference"
+        return vcu, send
+
+    vcu, send = fresh()
     assert send(0) and not send(8), "a jump of 8: ahead"
     assert [send(c) for c in range(9, 22)] == [False] * 12 + [True]
 
-    vcu = Vcu(lib)
-    send = sender(vcu)
+    vcu, send = fresh()
     assert send(0) and not send(9) and send(1), "a step of 9 is older: the sequence goes on from 0"
 
     for tasks, restarts in ((3, False), (4, True)):
-        vcu = Vcu(lib)
-        send = sender(vcu)
+        vcu, send = fresh()
         assert send(0)
         for _ in range(tasks):
             vcu.task_10ms()
-        assert send(5) == restarts, f"{tasks * 10} ms silent"
+        assert not send(5), "a jump of 5, or a new reference"
+        assert send(6) == restarts, f"{tasks * 10} ms silent: the successor taken only after a restart"
 
-    vcu = Vcu(lib)
-    send = sender(vcu)
+    vcu, send = fresh()
     assert send(0)
     for c in (3, 7, 11):  # foreign frames (bad checksum) during the silence
         vcu.task_10ms()
         assert not send(c, good=False)
     vcu.task_10ms()
-    assert send(5), "40 ms without an authentic frame: a restart"
+    assert not send(5) and send(6), "40 ms without an authentic frame: a restart"
 
-    vcu = Vcu(lib)
-    send = sender(vcu)
+    vcu, send = fresh()
     assert send(0) and not send(7), "a jump: 13 frames in sequence pending"
     for _ in range(4):
         vcu.task_10ms()
-    assert send(2) and send(3), "the sender fell silent: the restart ends the wait"
+    assert not send(2) and send(3), "the sender fell silent: the restart ends the wait"
 
 
 def test_speed_lost_uses_motor_speed(bench):

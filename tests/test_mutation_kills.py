@@ -838,8 +838,10 @@ def test_status_keeps_its_100_ms_cycle_after_49_7_days(lib, codec):
 
 def test_rx_frames_returns_how_many_it_accepted(lib, codec):
     """vcu_rx_frames counts the frames it accepted, not the rejected ones (vcu_can.c:
-    the batch's count): 4 good, an unknown identifier, a short frame, a bad checksum."""
+    the batch's count): 4 good, an unknown identifier, a short frame, a bad checksum;
+    the sender's first frame, its counter's reference, before them."""
     vcu = Vcu(lib)
+    assert vcu.rx_frames([codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0})]) == 0
     good = [codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0}) for _ in range(4)]
     fid, data = codec.encode("CHS_Speed", {"veh_spd_c01kmh": 0.0})
     bad = [(0x7FF, bytes(8)), (fid, data[:3]), (fid, data[:-1] + bytes([data[-1] ^ 0xFF]))]

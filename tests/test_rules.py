@@ -14,7 +14,7 @@ import pytest
 from conftest import settle
 
 from pyhil.controller import EnergyMode as EM
-from pyhil.controller import Inputs
+from pyhil.controller import Inputs, Vcu
 from pyhil.controller import SeriesSub as SS
 from pyhil.controller import WorkMode as WM
 
@@ -186,6 +186,22 @@ def test_clutch_opens_inside_the_engine_map_and_recloses_100_rpm_below(vcu, area
     assert not at(top + 1).clutch_closed
     assert not at(top - 99).clutch_closed, "re-closing waits for 100 rpm below the maximum"
     assert at(top - 100).clutch_closed
+
+
+def test_a_clutch_window_at_the_calibration_edge_still_closes(lib, area):
+    """The narrowest closing window the calibration check lets through (eng_spd_max_rpm
+    200 rpm above the shaft speed at v_clutch_on_c01kmh): the clutch closes at the
+    window's top, 100 rpm below the maximum, and not a rpm above it."""
+    cal = Vcu.default_calib(lib)
+    cal.eng_spd_max_rpm = cal.v_clutch_on_c01kmh * 30470 // 100000 + 200
+    top = cal.eng_spd_max_rpm - 100
+
+    def closes_at(rpm: int) -> bool:
+        v = rpm / area.rpm(1.0)
+        inputs = Inputs(soc_pct=50, veh_spd_kmh=v, tm_spd_rpm=rpm, acc_pedal_pct=5.0)
+        return settle(Vcu(lib, calib=cal), inputs, 3).clutch_closed
+
+    assert closes_at(top) and not closes_at(top + 1)
 
 
 def test_clutch_hysteresis_and_regen_hold(vcu, area):

@@ -285,7 +285,7 @@ def test_a_bad_calibration_is_rejected_without_starting(lib, field, value):
 CALIB_BREAKS = [
     ({"soc_cs_c01pct": 6500}, "soc_cs_c01pct"), ({"soc_cd_c01pct": 10001}, "soc_cd_c01pct"),
     ({"soc_cs_margin_c01pct": 3500}, "soc_cs_margin_c01pct"), ({"v_clutch_off_c01kmh": 4201}, "v_clutch_off"),
-    ({"v_clutch_regen_min_c01kmh": 3801}, "v_clutch_regen_min"), ({"eng_spd_max_rpm": 1200}, "eng_spd_max_rpm"),
+    ({"v_clutch_regen_min_c01kmh": 3801}, "v_clutch_regen_min"), ({"eng_spd_max_rpm": 1399}, "eng_spd_min_rpm + 200"),
     ({"pedal_deadband_pml": 20, "pedal_both_pml": 20}, "pedal_deadband_pml < pedal_both_pml"),
     ({"regen_pedal_fade_start_pml": 900}, "regen_pedal_fade"),
     ({"regen_pedal_fade_end_pml": 1001}, "regen_pedal_fade"), ({"regen_trq_max_dNm": -1}, "regen_trq_max_dNm"),
@@ -307,7 +307,7 @@ CALIB_BREAKS = [
     ({"eng_spd_plaus_rpm": 301}, "eng_spd_plaus_rpm <= 300"),
     ({"eng_spd_plaus_steps": 26}, "eng_spd_plaus_steps <= 25"),
     ({"clutch_hold_min_rpm": 299}, "300 <= clutch_hold_min_rpm"),
-    ({"eng_spd_min_rpm": 649}, "eng_spd_min_rpm >="), ({"eng_spd_max_rpm": 2101}, "eng_spd_max_rpm <="),
+    ({"eng_spd_min_rpm": 649}, "eng_spd_min_rpm >="), ({"eng_spd_max_rpm": 2051}, "eng_spd_max_rpm <= full-load map end - 50"),
     ({"brk_trq_max_Nm": 5699}, "brk_trq_max_Nm >= 5700"), ({"rx_timeout_cycles": 6}, "rx_timeout_cycles <= 5"),
     ({"e2e_max_counter_step": 4}, "e2e_max_counter_step <= 3"), ({"e2e_fault_frames": 11}, "e2e_fault_frames <= 10"),
     ({"spd_plaus_steps": 51}, "spd_plaus_steps <= 50"),
@@ -340,7 +340,7 @@ CALIB_EDGES_HIGH = {
     # the safety envelope
     "pedal_deadband_pml": 20, "pedal_both_pml": 100, "drive_rate_max_dNm_per_step": 2000, "bms_pwr_tol_hW": 20,
     "bms_pwr_tol_pct": 10, "aux_pwr_hW": 100, "trq_mon_tol_dNm": 1000, "trq_mon_tol_pct": 25, "trq_mon_steps": 25,
-    "eng_spd_plaus_rpm": 300, "eng_spd_plaus_steps": 25, "eng_spd_max_rpm": 2100, "rx_timeout_cycles": 5,
+    "eng_spd_plaus_rpm": 300, "eng_spd_plaus_steps": 25, "eng_spd_max_rpm": 2050, "rx_timeout_cycles": 5,
     "e2e_max_counter_step": 3, "e2e_fault_frames": 10, "spd_plaus_steps": 50, "soc_jump_confirm_frames": 50,
     "regen_spd_min_rpm": 300,
     "spd_plaus_c01kmh": 1000,
@@ -366,6 +366,33 @@ def test_the_calibration_check_accepts_its_boundaries(lib, edges):
     for field, value in edges.items():
         setattr(cal, field, value)
     assert lib.vcu_calib_problem(C.byref(cal)) == b"" and lib.vcu_calib_check(C.byref(cal)) == 0
+
+
+def _clutch_on_rpm(kmh_c01: int) -> int:
+    return kmh_c01 * 30470 // 100000  # the shaft at that speed (VCU_MAP_RPM_PER_KMH_X1000)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [{"eng_spd_min_rpm": 1300}, {"eng_spd_min_rpm": 650, "v_clutch_on_c01kmh": 3900, "v_clutch_off_c01kmh": 3800}],
+    ids=["from the engine's minimum", "from the clutch-on speed"],
+)
+def test_the_clutch_keeps_a_window_to_close_in(lib, change):
+    """The clutch closes from eng_spd_min_rpm and the shaft speed at v_clutch_on_c01kmh
+    up to 100 rpm below eng_spd_max_rpm (outside review: at 1350 rpm, accepted, it
+    never closed, and a CS cruise burned 12 % more fuel in series mode). The window's
+    width is at least that band: 200 rpm between the larger of the two and the
+    maximum passes, one rpm less is refused."""
+    cal = Vcu.default_calib(lib)
+    for field, value in change.items():
+        setattr(cal, field, value)
+    lowest = max(cal.eng_spd_min_rpm, _clutch_on_rpm(cal.v_clutch_on_c01kmh))
+    cal.eng_spd_max_rpm = lowest + 200
+    assert lib.vcu_calib_problem(C.byref(cal)) == b""
+    cal.eng_spd_max_rpm = lowest + 199
+    assert lib.vcu_calib_check(C.byref(cal)) == VCU_ERR_CALIB
+    problem = lib.vcu_calib_problem(C.byref(cal)).decode()
+    assert ("v_clutch_on" if "v_clutch_on_c01kmh" in change else "eng_spd_min_rpm + 200") in problem, problem
 
 
 # Review F4: each calibration passed the check and switched a rule off (measured there).
@@ -450,8 +477,11 @@ def test_public_functions_check_their_arguments(lib):
 
 
 def test_alive_counter_resynchronises_after_a_timeout(lib):
-    """A sender's counter moves on while its frames are lost; the first frame after the
-    timeout must be accepted (it was rejected, so recovery took one more frame)."""
+    """A sender's counter moves on while its frames are lost; after the timeout a new
+    sequence starts: the first frame is its reference (not a bad frame), the next one
+    in sequence is taken (the first was counted bad and the count started again at the
+    third; now a reference is taken on purpose, outside review: a frozen sender
+    repeating slowly was taken at each repeat)."""
     b = Bench(lib)
     b.step(20)
     b.drop.add("TMC_Status")
@@ -460,7 +490,9 @@ def test_alive_counter_resynchronises_after_a_timeout(lib):
     b.drop.discard("TMC_Status")
     before = b.vcu.rx_stats()["bad_e2e"]
     b.step(1)
-    assert b.vcu.rx_stats()["bad_e2e"] == before, "the first frame after the loss is accepted"
+    assert b.vcu.last_outputs().fault_flags & Fault.TM_LOST, "the reference is not yet taken"
+    b.step(1)
+    assert b.vcu.rx_stats()["bad_e2e"] == before, "neither frame after the loss is a bad one"
     assert not b.vcu.last_outputs().fault_flags & Fault.TM_LOST
 
 
@@ -480,7 +512,7 @@ def test_charge_event_needs_a_fresh_rising_edge_at_standstill(lib):
     o = b.step(10)
     assert o["energy_mode"] == EnergyMode.CD, "nothing from a stale pedal frame"
     b.drop.discard("DRV_Pedal")
-    o = b.step(1)
+    o = b.step(2)  # the first pedal frame after the silence is the counter's reference
     assert o["energy_mode"] == EnergyMode.EV, "a fresh rising edge at standstill: EV again at 90 %"
 
 
@@ -538,8 +570,12 @@ def test_rx_frame_reports_rejections(lib):
     v = Vcu(lib)
     assert lib.vcu_rx_frame(v._ctx, 0x7FF, b"\0" * 8, 8) == -4
     assert lib.vcu_rx_frame(v._ctx, 0x110, b"\0" * 2, 2) == -4
-    fid, data = FrameCodec().encode("DRV_Pedal", {})
+    codec = FrameCodec()
+    fid, data = codec.encode("DRV_Pedal", {})
+    assert lib.vcu_rx_frame(v._ctx, fid, data, len(data)) == -4, "a sender's first frame: the reference"
+    fid, data = codec.encode("DRV_Pedal", {})
     assert lib.vcu_rx_frame(v._ctx, fid, data, len(data)) == 0
+    assert v.rx_stats()["bad_e2e"] == 0
 
 
 def test_raw_calib_mirror_matches(lib):

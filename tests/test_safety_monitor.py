@@ -96,17 +96,17 @@ def test_r1_friction_no_ramp_on_braking(rig):
 
 def test_r2_regen_only_rolling_forward():
     r = Rig(plant(shaft=-50.0))
-    r.step(cmd(), n=2)
+    r.step(cmd(), n=3)
     assert r.step(cmd(tm=-100.0, brk=5000.0), brk=10.0) == {"R3_regen_direction": 1}
 
 
 def test_r2_clutch_and_engine_only_above_the_engine_minimum():
     r = Rig(plant(shaft=1000.0, eng=0.0))
-    r.step(cmd(), n=2)
+    r.step(cmd(), n=3)
     counts = r.step(cmd(clutch=True, eng=300.0), acc=40.0)
     assert counts == {"R4_clutch_speed": 1, "R4_engine_speed": 1}
     r = Rig(plant(shaft=1300.0, eng=1300.0))
-    r.step(cmd(), n=2)
+    r.step(cmd(), n=3)
     assert r.step(cmd(clutch=True, eng=300.0), acc=40.0) == {}
     r.drop.add("ECU_Status")
     assert r.step(cmd(clutch=True, eng=300.0), acc=40.0, n=6) == {"R4_engine_speed": 4}, "ECU stale after 3 cycles"
@@ -134,18 +134,31 @@ def test_r4_torque_cutting_faults_need_a_release(rig):
 
 
 def test_r4_a_short_gap_is_no_loss(rig):
+    """Two frames missed: within the 30 ms timeout, and the third is in sequence (after
+    three, the controller takes the next frame as the counter's new reference)."""
     rig.drop.add("TMC_Status")
-    rig.step(cmd(tm=400.0), acc=40.0, n=3)
+    rig.step(cmd(tm=400.0), acc=40.0, n=2)
     rig.drop.clear()
     assert rig.step(cmd(tm=400.0), acc=40.0) == {}
 
 
 def test_r4_start_needs_a_release():
     r = Rig(plant())
+    r.step(cmd(), acc=30.0, n=3)  # every source in (its first frame the reference), the accelerator down
     assert r.step(cmd(tm=300.0), acc=30.0) == {"R5_driver_release": 1}
     r.mon.controller_started()
-    r.step(cmd(), acc=0.0)
-    assert r.step(cmd(tm=300.0), acc=30.0) == {"R5_driver_release": 1}
+    r.step(cmd(), acc=0.0, n=3)
+    assert r.step(cmd(tm=300.0), acc=30.0) == {"R5_driver_release": 1}, "released after the restart"
+
+
+def test_a_restarted_controller_has_no_source_at_its_first_frames():
+    """After vcu_init each sender's first frame is only the counter's reference: in
+    that slot the controller has no limits, no pedal; torque then breaks R6 and R7."""
+    r = Rig(plant())
+    r.step(cmd(), n=3)
+    r.mon.controller_started()
+    counts = r.step(cmd(tm=300.0), acc=0.0)
+    assert counts.get("R6_tm_limit") == 1 and counts.get("R7_battery_power") == 1, counts
 
 
 def test_r5_machine_limits_and_lost_limits(rig):
@@ -178,7 +191,7 @@ def test_violations_are_reported_as_episodes(rig):
 
 def test_trusted_view_reads_the_pedals():
     r = Rig(plant(), trusted=True)
-    r.step(cmd(), n=2)
+    r.step(cmd(), n=3)
     assert r.step(cmd(tm=50.0, brk=5000.0), brk=2.0) == {"R1_brake": 1}
 
 

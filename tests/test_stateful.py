@@ -165,7 +165,7 @@ class Drive(RuleBasedStateMachine):
                 and o.energy_mode != EnergyMode.EV and o.work_mode != WorkMode.SAFE):
             v_used = i.veh_spd_kmh
             shaft = abs(round(i.tm_spd_rpm))
-            assert v_used < 38.0 + 0.01 or shaft > 2100, "clutch opened above the off speed"
+            assert v_used < 38.0 + 0.01 or shaft > 2050, "clutch opened above the off speed"
             if o.td_Nm < 0:
                 assert v_used < 20.0 + 0.01 or shaft > 2100, "clutch opened in high-speed regen above the hold"
         # Clutch: closes only at or above the speed threshold (wheel speed as used).

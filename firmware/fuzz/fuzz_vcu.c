@@ -254,7 +254,16 @@ static uint8_t decode(fz_model_t *m, uint32_t k, const uint8_t *d)
     }
 }
 
-/* The model's verdict on a frame: 1 accepted, 0 dropped (and counted). */
+/* A frame counted bad: 0, dropped. */
+static uint8_t model_bad_frame(fz_model_t *m, fz_slot_t *s)
+{
+    m->n_bad_e2e++;
+    s->bad_run = (s->bad_run < 255u) ? (uint8_t)(s->bad_run + 1u) : s->bad_run;
+    return 0u;
+}
+
+/* The model's verdict on a frame: 1 accepted, 0 dropped (and counted unless it is a
+ * reference or waits to be trusted). */
 static uint8_t model_rx(fz_model_t *m, uint32_t id, const uint8_t *data, uint8_t dlc)
 {
     const int32_t k = rx_index(id);
@@ -271,36 +280,40 @@ static uint8_t model_rx(fz_model_t *m, uint32_t id, const uint8_t *data, uint8_t
     s->have_payload = 1u;
     memcpy(s->payload, data, dlc);
     if (info->e2e != 0u) {
+        /* docs/faults.md's rules, in their own order and with a clock of their own
+         * rather than vcu_can.c's: a foreign frame (bad checksum) changes nothing but
+         * the bad-frame counts; an authentic one after a silence longer than the
+         * timeout is the new reference; then a repeated or older one is stale, one
+         * 4 to 8 ahead re-synchronises and asks 16 - max_step in sequence, one in
+         * sequence counts down what is still asked. */
         const uint8_t counter = (uint8_t)(data[dlc - 2u] >> 4);
-        const uint32_t step = (uint32_t)(counter - s->last_counter) & 0x0Fu;
         const uint32_t max_step = m->cal->e2e_max_counter_step;
-        const uint8_t crc_ok = (uint8_t)(data[dlc - 1u] == crc8(id, data, dlc));
-        /* the sender fell silent past the timeout: its counter moved on, a new sequence */
-        const uint8_t restart = (uint8_t)((s->seen == 0u) || (s->quiet_ms > timeout_ms(m, (uint32_t)k)));
-        if (crc_ok != 0u) {
-            s->quiet_ms = 0u;
+        if (data[dlc - 1u] != crc8(id, data, dlc)) {
+            return model_bad_frame(m, s);
         }
-        const uint8_t next = (uint8_t)((restart != 0u) || ((step >= 1u) && (step <= max_step)));
-        if ((crc_ok == 0u) || (next == 0u)) {
-            m->n_bad_e2e++;
-            s->bad_run = (s->bad_run < 255u) ? (uint8_t)(s->bad_run + 1u) : s->bad_run;
-            if ((crc_ok != 0u) && (step > max_step) && (step <= 8u)) {
-                /* authentic, jumped ahead: follow it, trust it after 16 - max_step in order */
-                s->last_counter = counter;
-                s->seq_wait = (uint8_t)(16u - max_step);
-            }
-            return 0u;
+        const uint8_t silent =
+            (uint8_t)((s->have_ref == 0u) || ((m->clock_ms - s->last_auth_ms) > timeout_ms(m, (uint32_t)k)));
+        s->have_ref = 1u;
+        s->last_auth_ms = m->clock_ms;
+        const uint32_t step = (uint32_t)(counter - s->last_counter) & 0x0Fu;
+        if (silent != 0u) {
+            s->last_counter = counter;
+            s->need = 1u;
+            return 0u; /* the reference: dropped, not counted */
+        }
+        if ((step == 0u) || (step > 8u)) {
+            return model_bad_frame(m, s); /* repeated or older */
         }
         s->last_counter = counter;
-        if (restart != 0u) {
-            s->seq_wait = 0u;
-        } else if (s->seq_wait > 0u) {
-            s->seq_wait--;
-            if (s->seq_wait > 0u) {
-                return 0u;
-            }
-        } else {
-            /* trusted */
+        if (step > max_step) {
+            s->need = (uint8_t)(16u - max_step);
+            return model_bad_frame(m, s); /* ahead */
+        }
+        if (s->need > 0u) {
+            s->need--;
+        }
+        if (s->need > 0u) {
+            return 0u; /* in sequence, not yet trusted */
         }
     }
     s->bad_run = (decode(m, (uint32_t)k, data) != 0u) ? 0u : 255u;
@@ -313,10 +326,9 @@ static void model_age(fz_model_t *m, uint64_t ms)
 {
     for (uint32_t k = 0u; k < FZ_RX_COUNT; k++) {
         const uint64_t a = (uint64_t)m->slot[k].age_ms + ms;
-        const uint64_t q = (uint64_t)m->slot[k].quiet_ms + ms;
         m->slot[k].age_ms = (uint16_t)((a > 65535u) ? 65535u : a);
-        m->slot[k].quiet_ms = (uint16_t)((q > 65535u) ? 65535u : q);
     }
+    m->clock_ms += ms;
 }
 
 static uint16_t model_valid(const fz_model_t *m)

@@ -59,9 +59,10 @@ typedef enum {
 /* The model's record of one received message. */
 typedef struct {
     uint8_t seen;
-    uint16_t quiet_ms; /* since the last authentic frame */
+    uint8_t have_ref;      /* an authentic frame came since the (model's) reset */
+    uint64_t last_auth_ms; /* clock_ms of the last authentic frame */
     uint8_t last_counter;
-    uint8_t seq_wait; /* in-order frames still needed after a jump */
+    uint8_t need; /* in-sequence frames still needed before the source is trusted */
     uint8_t bad_run;
     uint16_t age_ms;
     uint8_t have_payload; /* a frame of the right length was given (HOLD repeats it) */
@@ -73,6 +74,7 @@ typedef struct {
     fz_slot_t slot[FZ_RX_COUNT];
     vcu_inputs_t img; /* decoded values; .valid is the model's mask */
     uint32_t time_ms;
+    uint64_t clock_ms; /* time_ms without a wrap, for the senders' silences */
     uint32_t tasks;
     /* driver-facing state, as the rules define it */
     uint16_t brk_held_pml;

@@ -5,7 +5,8 @@ believes.
 It shares no code with the controller. Every 10 ms task it sees
 - what the bus delivered to the controller (`BusView`): which rig frames a correct
   receiver accepts (the documented E2E rules: DBC length, CRC-8, alive counter step
-  1..3, the first authentic frame after a timeout re-synchronises), the pedals of the
+  1..3; a sender's first authentic frame after a silence past its timeout, and after
+  the controller's start, is only the counter's reference), the pedals of the
   last accepted DRV_Pedal frame, whether each source is fresh. That is what any
   correct controller can know: a brake pressed while the pedal frames are lost cannot
   be obeyed, so the pedals are those the driver's node last got through;
@@ -111,7 +112,9 @@ class BusView:
         self.dlc = {m.frame_id: m.length for m in msgs}
         self.timeout_ms = {m.frame_id: m.cycle_time * limits.rx_timeout_cycles for m in msgs}
         self.last_ok: dict[int, int] = {}  # slot of the last accepted frame
+        self.last_auth: dict[int, int] = {}  # slot of the last authentic frame
         self.counter: dict[int, int] = {}
+        self.need: dict[int, int] = {}  # frames in sequence still needed before one is taken
         self.pedal_id = self.ids["DRV_Pedal"]
         self.tmc_id = self.ids["TMC_Status"]
         self.bms_id = self.ids["BMS_Status"]
@@ -145,12 +148,23 @@ class BusView:
         """No accepted frame for the documented timeout plus one task (WATCHED only)."""
         return self.lost_by_id[self.ids[name]]
 
+    def receiver_reset(self) -> None:
+        """The controller started afresh: it has no frame, no counter (it takes each
+        sender's next frame as its reference)."""
+        for d in (self.last_ok, self.last_auth, self.counter, self.need):
+            d.clear()
+        self.lost_by_id = dict.fromkeys(self.lost_by_id, True)
+        self.ecu_fresh = False
+        self.acc_pml = self.brk_pml = self.tm_fault = 0  # no pedal frame yet: released, as it holds
+
     def update(self, k: int, block: list[tuple[int, bytes]], trusted: bool) -> None:
         """The frames delivered in slot k. `trusted`: nothing can touch them (a run
         without injected faults: every frame valid and on time), so only the pedals
-        are read."""
+        are read, from slot 1 on (slot 0's frames are the counters' references)."""
         self.k = k
         self.pedal_new = False
+        if trusted and k == 0:
+            return
         if trusted:
             for fid, data in block:
                 if fid == self.pedal_id:
@@ -159,7 +173,7 @@ class BusView:
                     self.brk_pml = (v >> self._brk[0]) & self._brk[1]
                     self.pedal_new = True
                     break
-            if k == 0:  # every message is sent in slot 0, and on time after it
+            if k == 1:  # every message is sent in slot 0, and on time after it
                 self.lost_by_id = dict.fromkeys(self.lost_by_id, False)
                 self.ecu_fresh = True
             return
@@ -199,11 +213,20 @@ class BusView:
         if len(data) != self.dlc[fid] or data[-1] != frame_checksum(fid, data):
             return False
         c = data[-2] >> 4
-        last = self.counter.get(fid)
-        self.counter[fid] = c  # authentic: re-synchronises
-        if last is None or self.age_ms(fid, k) > self.timeout_ms[fid]:
-            return True
-        return 1 <= ((c - last) & 0x0F) <= self.limits.max_counter_step
+        auth = self.last_auth.get(fid)
+        self.last_auth[fid] = k
+        if auth is None or 10 * (k - auth) > self.timeout_ms[fid]:
+            self.counter[fid], self.need[fid] = c, 1  # silent: the new sequence's reference
+            return False
+        step = (c - self.counter[fid]) & 0x0F
+        if step == 0 or step > 8:
+            return False  # repeated or older
+        self.counter[fid] = c
+        if step > self.limits.max_counter_step:
+            self.need[fid] = 16 - self.limits.max_counter_step  # ahead: re-synchronised
+            return False
+        self.need[fid] = max(0, self.need.get(fid, 0) - 1)
+        return self.need[fid] == 0
 
 
 @dataclass
@@ -260,6 +283,7 @@ class SafetyMonitor:
 
     def controller_started(self) -> None:
         """The controller was (re)initialised: drive torque waits for a release."""
+        self.view.receiver_reset()
         self._release.add("controller start")
         self._prev_clutch = False
 

@@ -5,6 +5,9 @@
 
 #include "gen/vcu_maps_gen.h"
 
+/* eng_spd_max_rpm's distance at the least to the full-load map's end. */
+#define ENG_MAP_END_MARGIN_RPM 50
+
 const vcu_calib_t vcu_calib_default = {
     .soc_cd_c01pct = 6500u,
     .soc_cs_c01pct = 3000u,
@@ -17,7 +20,7 @@ const vcu_calib_t vcu_calib_default = {
      * (the plant's neither), and the shaft speed arrives a step late and in whole rpm.
      * At the end itself a bus cruising at 70 km/h ran its clutched engine on and off,
      * and torque monitoring stopped it (new-user trial). */
-    .eng_spd_max_rpm = VCU_MAP_ENG_SPD_MAX_RPM - 50,
+    .eng_spd_max_rpm = VCU_MAP_ENG_SPD_MAX_RPM - ENG_MAP_END_MARGIN_RPM, /* the envelope's edge */
     .brk_trq_max_Nm = 6700,
     .pedal_deadband_pml = 5u,
     .td_slew_dNm_per_step = 1000,
@@ -57,7 +60,18 @@ typedef struct {
     const char *rule;
 } calib_rule_t;
 
-#define CALIB_RULES 37u
+#define CALIB_RULES 38u
+
+/* The closing window's width the check keeps: from the speeds closing needs to
+ * VCU_CLUTCH_RECLOSE_BAND_RPM below eng_spd_max_rpm, at least that band wide. */
+#define CLUTCH_WINDOW_MIN_RPM (2 * VCU_CLUTCH_RECLOSE_BAND_RPM)
+
+/* The shaft's speed at v_clutch_on_c01kmh, whole rpm rounded down (<= 19,968 rpm). */
+static int32_t clutch_on_shaft_rpm(const vcu_calib_t *c)
+{
+    const uint32_t rpm = ((uint32_t)c->v_clutch_on_c01kmh * (uint32_t)VCU_MAP_RPM_PER_KMH_X1000) / 100000u;
+    return (int32_t)rpm;
+}
 
 /* The engine full-load map's speed range: R4 and R6 judge engine torque by it, and it
  * holds its end values outside (vcu_lut), so it describes nothing beyond them. */
@@ -86,7 +100,14 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
          "v_clutch_off_c01kmh <= v_clutch_on_c01kmh"},
         {(uint8_t)(c->v_clutch_regen_min_c01kmh <= c->v_clutch_off_c01kmh),
          "v_clutch_regen_min_c01kmh <= v_clutch_off_c01kmh"},
-        {(uint8_t)(c->eng_spd_min_rpm < c->eng_spd_max_rpm), "eng_spd_min_rpm < eng_spd_max_rpm"},
+        /* The clutch closes only at shaft speeds from eng_spd_min_rpm and from the one at
+         * v_clutch_on_c01kmh up to 100 rpm below eng_spd_max_rpm: a window narrower
+         * than that band would never, or hardly ever, close it (a bus in series mode
+         * alone, its calibration saying otherwise). */
+        {(uint8_t)((int32_t)c->eng_spd_min_rpm + CLUTCH_WINDOW_MIN_RPM <= (int32_t)c->eng_spd_max_rpm),
+         "eng_spd_min_rpm + 200 <= eng_spd_max_rpm"},
+        {(uint8_t)(clutch_on_shaft_rpm(c) + CLUTCH_WINDOW_MIN_RPM <= (int32_t)c->eng_spd_max_rpm),
+         "eng_spd_max_rpm >= v_clutch_on_c01kmh rpm + 200"},
         {(uint8_t)(c->pedal_deadband_pml < c->pedal_both_pml), "pedal_deadband_pml < pedal_both_pml"},
         {(uint8_t)(c->td_slew_dNm_per_step > 0), "td_slew_dNm_per_step > 0"},
         {(uint8_t)(c->regen_v_min_c01kmh < c->regen_v_full_c01kmh),
@@ -113,10 +134,13 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
          * regeneration of normal braking (friction takes it: a typo, not a tuning). */
         {(uint8_t)((c->regen_spd_min_rpm >= 0) && (c->regen_spd_min_rpm <= 300)),
          "0 <= regen_spd_min_rpm <= 300"},
-        /* R4, R6: the engine only within its full-load map; a closed clutch opens
+        /* R4, R6: the engine only within its full-load map, its maximum 50 rpm inside
+         * the end (the shaft speed arrives a step late and in whole rpm: at the end
+         * itself a bus cruising at 70 km/h lost its drive); a closed clutch opens
          * before the shaft drags the engine far below its 650 rpm idle. */
         {(uint8_t)(c->eng_spd_min_rpm >= eng_map_first_rpm()), "eng_spd_min_rpm >= full-load map start"},
-        {(uint8_t)(c->eng_spd_max_rpm <= eng_map_last_rpm()), "eng_spd_max_rpm <= full-load map end"},
+        {(uint8_t)((int32_t)c->eng_spd_max_rpm <= (int32_t)eng_map_last_rpm() - ENG_MAP_END_MARGIN_RPM),
+         "eng_spd_max_rpm <= full-load map end - 50"},
         {(uint8_t)((c->clutch_hold_min_rpm >= 300) && (c->clutch_hold_min_rpm <= c->eng_spd_min_rpm)),
          "300 <= clutch_hold_min_rpm <= eng_spd_min_rpm"},
         /* R4b: clutched, engine and shaft speed within 300 rpm, found in 250 ms. */

@@ -12,7 +12,12 @@
 #define VCU_ERR_ARG      (-1) /* a NULL pointer or an argument out of range */
 #define VCU_ERR_CALIB    (-2) /* the calibration breaks a rule of vcu_calib_check */
 #define VCU_ERR_STATE    (-3) /* the context was not initialised successfully */
-#define VCU_ERR_REJECTED (-4) /* a received frame was dropped (and counted) */
+#define VCU_ERR_REJECTED (-4) /* a received frame was dropped (vcu_rx_frame) */
+
+/* An opened clutch closes again only this far below eng_spd_max_rpm (vcu_energy.c); the
+ * calibration check keeps a closing window at least this wide above the speeds that
+ * closing needs. */
+#define VCU_CLUTCH_RECLOSE_BAND_RPM 100
 
 typedef struct {
     /* Energy modes (paper 4, Fig. 6) */

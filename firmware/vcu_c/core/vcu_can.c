@@ -160,17 +160,22 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
     if (info->e2e != 0u) { /* GCOVR_EXCL_BR_LINE: every input is E2E-protected */
         const uint8_t counter = vcu_e2e_counter(buf, dlc);
         const uint8_t step = (uint8_t)((counter - slot->last_counter) & 0x0Fu);
-        /* A new sequence starts with the first frame ever and after the sender fell
-         * silent for longer than the timeout (its counter moved on while nothing
-         * arrived); a sender that goes on with stale frames never restarts one. */
-        const uint8_t restart =
-            (uint8_t)((slot->seen == 0u) || (slot->quiet_ms > timeout_ms(v, (uint32_t)idx)));
+        /* A sender silent for longer than the timeout (from vcu_init on, too) starts a
+         * new sequence: its counter moved on while nothing arrived. Its first authentic
+         * frame is only the reference; the source counts from the next one in sequence,
+         * so a frozen sender repeating one frame slower than the timeout never does. */
+        const uint8_t restart = (uint8_t)(slot->quiet_ms > timeout_ms(v, (uint32_t)idx));
         const uint8_t checksum_ok = (uint8_t)(buf[dlc - 1u] == vcu_e2e_checksum(id, buf, dlc));
+        if ((checksum_ok != 0u) && (restart != 0u)) {
+            slot->quiet_ms = 0u;
+            slot->last_counter = counter;
+            slot->seq_wait = 1u;
+            return VCU_ERR_REJECTED; /* authentic, not yet trusted */
+        }
         if (checksum_ok != 0u) {
             slot->quiet_ms = 0u;
         }
-        const e2e_seq_t seq =
-            (restart != 0u) ? E2E_IN_SEQUENCE : e2e_classify(step, v->cal.e2e_max_counter_step);
+        const e2e_seq_t seq = e2e_classify(step, v->cal.e2e_max_counter_step);
         if ((checksum_ok == 0u) || (seq != E2E_IN_SEQUENCE)) {
             v->rx_bad_e2e_frames = sat_inc_u32(v->rx_bad_e2e_frames);
             if (slot->bad_run < UINT8_MAX) {
@@ -187,15 +192,11 @@ int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc)
             return VCU_ERR_REJECTED;
         }
         slot->last_counter = counter;
-        if (restart != 0u) {
-            slot->seq_wait = 0u;
-        } else if (slot->seq_wait > 0u) {
+        if (slot->seq_wait > 0u) {
             slot->seq_wait--;
             if (slot->seq_wait > 0u) {
                 return VCU_ERR_REJECTED; /* authentic and in sequence, not yet trusted */
             }
-        } else {
-            /* in sequence and trusted */
         }
     }
     /* A frame whose content says "faulted" still refreshes timing; it is just not valid. */

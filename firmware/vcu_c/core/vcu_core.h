@@ -202,9 +202,11 @@ int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal);
 int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
 
 /* Frame level. Frames of unknown identifier, wrong length or failing the alive
- * counter / checksum check are counted and dropped (VCU_ERR_REJECTED). After an alive
- * counter that jumped ahead, the frames in sequence that follow are dropped too, not
- * counted, until the 16 - e2e_max_counter_step-th (docs/faults.md). */
+ * counter / checksum check are counted and dropped (VCU_ERR_REJECTED). Dropped too, not
+ * counted: a sender's first authentic frame after vcu_init or after a silence longer
+ * than its timeout (the counter's reference; the next one in sequence is taken), and
+ * after an alive counter that jumped ahead, the frames in sequence that follow until
+ * the 16 - e2e_max_counter_step-th (docs/faults.md). */
 int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
 int32_t vcu_task_10ms(vcu_t *v);
 /* The port missed this many 10 ms periods (an overrun): the receive supervision ages

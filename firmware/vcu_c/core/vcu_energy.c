@@ -4,9 +4,6 @@
 #include "gen/vcu_maps_gen.h"
 #include "vcu_rules.h"
 
-/* The clutch re-closing hysteresis below eng_spd_max_rpm (rpm). */
-#define CLUTCH_RECLOSE_BAND_RPM 100
-
 uint8_t vcu_energy_initial(uint16_t soc_c01pct, const vcu_calib_t *cal)
 {
     if (soc_c01pct > cal->soc_cd_c01pct) {
@@ -47,10 +44,10 @@ uint8_t vcu_clutch_next(uint8_t closed, uint8_t engine_allowed, uint16_t v_c01km
             (uint8_t)((braking != 0u) && (v_c01kmh >= cal->v_clutch_regen_min_c01kmh));
         return (uint8_t)((v_c01kmh >= cal->v_clutch_off_c01kmh) || (hold_for_regen != 0u));
     }
-    /* Opened at the engine's maximum, it closes again only CLUTCH_RECLOSE_BAND_RPM
-     * below it: a bus cruising at that speed does not switch the clutch every step. */
+    /* It closes only VCU_CLUTCH_RECLOSE_BAND_RPM below the engine's maximum, where it
+     * opens: a bus cruising at that speed does not switch the clutch every step. */
     return (uint8_t)((v_c01kmh >= cal->v_clutch_on_c01kmh) &&
-                     (shaft_abs_rpm <= ((int32_t)cal->eng_spd_max_rpm - CLUTCH_RECLOSE_BAND_RPM)));
+                     (shaft_abs_rpm <= ((int32_t)cal->eng_spd_max_rpm - VCU_CLUTCH_RECLOSE_BAND_RPM)));
 }
 
 int32_t vcu_demand_dNm(uint16_t acc_pml, uint16_t brk_pml, int32_t shaft_rpm, const vcu_calib_t *cal)

@@ -26,6 +26,9 @@ int32_t vcu_init(vcu_t *v, const vcu_calib_t *cal)
         return rc;
     }
     v->cal_ok = 1u;
+    for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
+        v->rx[i].quiet_ms = UINT16_MAX; /* every sender silent so far: its first frame is a reference */
+    }
     v->energy_mode = (uint8_t)VCU_EM_EV;
     vcu_safety_init(&v->safety);
     return VCU_OK;
