@@ -205,6 +205,11 @@ def test_the_alive_counter_edges(lib):
     vcu.task_10ms()
     assert not send(5) and send(6), "40 ms without an authentic frame: a restart"
 
+    vcu, send = fresh()  # silent from its reference on: 30 ms is no restart either
+    for _ in range(3):
+        vcu.task_10ms()
+    assert send(0), "30 ms after the reference, in sequence: taken"
+
     vcu, send = fresh()
     assert send(0) and not send(7), "a jump: 13 frames in sequence pending"
     for _ in range(4):

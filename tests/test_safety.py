@@ -374,7 +374,9 @@ def _clutch_on_rpm(kmh_c01: int) -> int:
 
 @pytest.mark.parametrize(
     "change",
-    [{"eng_spd_min_rpm": 1300}, {"eng_spd_min_rpm": 650, "v_clutch_on_c01kmh": 3900, "v_clutch_off_c01kmh": 3800}],
+    # 42.14 km/h: the shaft at 1284.006 rpm, just above the whole rpm (a divisor one off
+    # rounds it down: a mutation sweep)
+    [{"eng_spd_min_rpm": 1300}, {"eng_spd_min_rpm": 650, "v_clutch_on_c01kmh": 4214}],
     ids=["from the engine's minimum", "from the clutch-on speed"],
 )
 def test_the_clutch_keeps_a_window_to_close_in(lib, change):
