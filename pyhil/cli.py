@@ -53,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from pyhil.report.faults import safety_line, verdict_lines
-    from pyhil.report.run import write_report
+    from pyhil.report.run import run_warnings, write_report
     from pyhil.rig.runner import Loop, check_bus
     from pyhil.rig.scenario import load_scenario
 
@@ -90,6 +90,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                     "range_errors)", s["range_errors"])
     if not s["complete"]:
         log.warning("interrupted at %s s: partial trace and summary (complete=false) in %s", s["sim_s"], args.out)
+    for note in run_warnings(s):
+        log.warning("warning: %s", note)
     written = "summary.json, trace.csv"
     if args.trace_format == "mf4":
         from pyhil.rig.mdf import write_mdf
@@ -109,7 +111,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not s["complete"]:
         return 130
     # Like `pyhil faults` and `pyhil regress`: a run whose own verdict failed is no success.
-    failed = bool(s["safety_violations"]) or (s.get("fault_verdicts") is not None and not s.get("faults_pass"))
+    failed = (bool(s["safety_violations"]) or (s.get("fault_verdicts") is not None and not s.get("faults_pass"))
+              or s.get("battery_empty_at_s") is not None)
     return 1 if failed else 0
 
 

@@ -5,6 +5,7 @@ terminal."""
 from __future__ import annotations
 
 import argparse
+import json
 import socket
 import subprocess
 import sys
@@ -210,6 +211,22 @@ def test_run_fails_when_its_own_verdict_fails(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     r = pyhil_cmd("run", str(ROOT / "scenarios" / "faults" / "crc.toml"), "--out", str(tmp_path / "o2"), "--no-report")
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_run_that_empties_the_battery_fails_and_says_so(tmp_path):
+    """76 km/h held in CS from 8 % on a 1 Ah pack: the 45 kW APU cannot carry the bus,
+    the pack runs below 0 % and the bus falls behind (new-user trial: -3.2 % SoC on a
+    40 min highway stretch, exit 0, no word). Both are said; the empty pack fails."""
+    rows = ["time_s,speed_kmh", *(f"{t},{min(76.0, t * 76.0 / 60.0):.2f}" for t in range(91))]
+    (tmp_path / "hw.csv").write_text("\n".join(rows) + "\n")
+    p = tmp_path / "hw.toml"
+    p.write_text('[cycle]\npath = "hw.csv"\n[battery]\nsoc_initial_pct = 8\ncapacity_Ah = 1\n[run]\nbus = "ideal"\n')
+    r = pyhil_cmd("run", str(p), "--out", str(tmp_path / "o"))
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "warning: the battery ran empty at t = " in r.stderr and "behind its cycle" in r.stderr, r.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["battery_empty_at_s"] > 0 and s["soc_min_pct"] < 0 and s["behind_3kmh_s"] > 1
+    assert "## Warnings" in (tmp_path / "o" / "report.md").read_text()
 
 
 def test_an_out_folder_that_cannot_be_written_is_refused_in_one_line(tmp_path, capsys, monkeypatch):

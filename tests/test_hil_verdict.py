@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pyhil.tools.hil import CHECKS, _attempts, _checks_arg, summary
+from pyhil.tools.hil import CHECKS, _attempts, _checks_arg, summary, write_report
 from pyhil.tools.hil_verdict import (
     FAIL,
     INCONCLUSIVE,
@@ -147,6 +147,23 @@ def test_summary_names_the_reason():
     assert summary("port", port).startswith("hil: port FAIL: flood_and_stop: no clean stop (PtCmd per 10 ms None")
     # A check that ended in an exception has no figures: the line still says why.
     assert summary("lockstep", {**verdict(["OSError"], [])}) == "hil: lockstep FAIL: OSError"
+
+
+def test_the_report_opens_with_a_table_of_the_checks(tmp_path):
+    """hil_report.md starts with one row per check run (verdict, figures, reason), so an
+    INCONCLUSIVE check reads as such, not as a record with "pass": false (new-user
+    trial: 250 lines of JSON); the records follow."""
+    rt = {**verdict([], ["the machine never kept time"]), "period_err_p50_us": 1, "period_err_p99_us": 2,
+          "period_err_max_us": 3, "overruns": 4, "overruns_machine_explains": 4, "attempts": 3}
+    lock = {**verdict([], []), "lockstep_speed_x": 2.1, "table3_vs_sim": {"max_err_mps": 0.0}}
+    text = write_report(tmp_path, {"iface": "vcan0", "scenario": "s.toml", "realtime": rt, "lockstep": lock}).read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    assert rows[0] == "| check | verdict | figures | reason |"
+    assert rows[1].startswith("| lockstep | **PASS** | 2.1x real time") and rows[1].endswith("| - |")
+    assert rows[2].startswith("| realtime | **INCONCLUSIVE** | period error p50 1 us")
+    assert "4 missed periods (4 of them explained by the machine's own stalls)" in rows[2]
+    assert rows[2].endswith("| the machine never kept time |")
+    assert text.index("## lockstep: PASS") > text.index(rows[2]), "the records after the table"
 
 
 def test_burst_frames_equal_the_codec_and_count_on():

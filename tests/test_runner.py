@@ -24,7 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_KEYS = {"distance_km", "fuel_L", "fuel_L_per_100km", "elec_kWh", "elec_kWh_per_100km", "soc_initial_pct",
                 "soc_final_pct", "soc_min_pct", "soc_max_pct", "mode_switches", "v_err_max_kmh", "v_err_rms_kmh",
                 "engine_on_s", "engine_points_in_optimal_area_pct", "bus_load_avg_pct", "bus_load_peak_pct",
-                "error_frames", "range_errors", "files", "sim_s", "wall_s", "complete"}
+                "error_frames", "range_errors", "files", "sim_s", "wall_s", "complete", "behind_3kmh_s",
+                "battery_empty_at_s"}
 
 
 def short(seconds: float = 300.0):
@@ -52,6 +53,7 @@ def test_outputs_written(runs):
         assert len(rows) == pytest.approx(300 * 10, abs=2), "10 Hz"
         assert s["mode_switches"][0]["from"] == "EV" and s["mode_switches"][0]["to"] == "CD"
         assert s["v_err_rms_kmh"] < 1.0 and s["v_err_max_kmh"] < 3.0
+        assert s["behind_3kmh_s"] == 0 and s["battery_empty_at_s"] is None, "nothing to warn about"
         # Distance from the trace agrees with the summary.
         v = [float(r["v_kmh"]) for r in rows]
         assert sum(v) / 3.6 * 0.1 / 1000 == pytest.approx(s["distance_km"], rel=0.01)

@@ -100,6 +100,22 @@ def make_plots(out_dir: Path, tr: dict[str, np.ndarray], bus: dict | None) -> li
     return figs
 
 
+def run_warnings(summary: dict) -> list[str]:
+    """What a user must not miss in a run: the battery ran empty (the run fails), the
+    bus could not follow its cycle for more than 1 % of it."""
+    out = []
+    empty = summary.get("battery_empty_at_s")
+    if empty is not None:
+        out.append(f"the battery ran empty at t = {empty:g} s (lowest SoC {summary['soc_min_pct']:g} %): from "
+                   "there on the plant is outside its model; the strategy did not sustain the charge on this cycle")
+    behind = summary.get("behind_3kmh_s") or 0.0
+    if behind > max(1.0, 0.01 * summary.get("sim_s", 0.0)):
+        share = 100.0 * behind / max(summary.get("sim_s", 0.0), 1e-9)
+        out.append(f"the bus was more than 3 km/h behind its cycle for {behind:g} s ({share:.0f} % of the run; "
+                   f"at most {summary['v_err_max_kmh']:g} km/h): it cannot follow this cycle")
+    return out
+
+
 def write_report(out_dir: Path) -> Path:
     summary_path = out_dir / "summary.json"
     if not summary_path.is_file():
@@ -114,6 +130,9 @@ def write_report(out_dir: Path) -> Path:
     lines = [f"# Run report: {summary['scenario']} ({summary['bus']} bus)", ""]
     if not summary.get("complete", False):
         lines += ["**Incomplete run (interrupted): figures cover the part that ran.**", ""]
+    notes = run_warnings(summary)
+    if notes:
+        lines += ["## Warnings", "", *[f"- **{n}**" for n in notes], ""]
     lines += ["| quantity | value |", "|---|---|"]
     for key, value in summary.items():
         if key not in STRUCTURED:

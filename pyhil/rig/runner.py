@@ -251,6 +251,9 @@ class Loop:
         return RunResult(summary, out_dir / "trace.csv", bus_stats)
 
 
+BEHIND_KMH = 3.0  # "behind the cycle": slower than it by more than this
+
+
 class _Stats:
     """Per-step accumulators for summary.json."""
 
@@ -263,6 +266,8 @@ class _Stats:
         self.first_mode: int | None = None  # the energy mode of the controller's first step
         self.err_max = 0.0
         self.err_sq = 0.0
+        self.behind_steps = 0  # steps more than BEHIND_KMH slower than the cycle
+        self.empty_at_s: float | None = None  # the first time the SoC fell below 0
         self.n = 0
         self.engine_on_steps = 0
         self.engine_in_area = 0
@@ -274,6 +279,8 @@ class _Stats:
         soc = p.battery.soc * 100.0
         if soc < self.soc_min:
             self.soc_min = soc
+            if soc < 0.0 and self.empty_at_s is None:
+                self.empty_at_s = t
         elif soc > self.soc_max:
             self.soc_max = soc
         em = modes[0]
@@ -286,6 +293,8 @@ class _Stats:
             self.mode = em
         v = p.body.v_mps
         e = (v_ref_mps - v) * 3.6
+        if e > BEHIND_KMH:
+            self.behind_steps += 1
         e = e if e >= 0.0 else -e
         if e > self.err_max:
             self.err_max = e
@@ -350,6 +359,10 @@ class _Stats:
             "mode_switches": self.switches,
             "v_err_max_kmh": round(self.err_max, 3),
             "v_err_rms_kmh": round(math.sqrt(self.err_sq / max(self.n, 1)), 4),
+            "behind_3kmh_s": round(self.behind_steps * DT_S, 2),
+            # None, or when the SoC fell below 0 %: from there on the plant is outside
+            # its model (the pack cannot deliver what it was asked) and the run fails.
+            "battery_empty_at_s": None if self.empty_at_s is None else round(self.empty_at_s, 2),
             "engine_on_s": round(self.engine_on_steps * DT_S, 2),
             "engine_points_in_optimal_area_pct": round(100.0 * self.engine_in_area / on, 2),
             "engine_points_bsfc_le_230_pct": round(100.0 * self.engine_bsfc_ok / on, 2),

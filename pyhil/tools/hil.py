@@ -636,8 +636,8 @@ def _realtime_once(iface: str, seconds: float) -> dict:
     overruns, allowed = stats.get("overruns"), explained_overruns(machine, PERIOD_S, OVERRUN_TOL_S)
     if overruns is not None and overruns > allowed + OVERRUN_START_SLACK:
         quiet, how = _quiet(sent_at, machine, 0.0, seconds)
-        (failed if quiet else unsure).append(f"the controller missed {overruns} periods, the machine explains "
-                                             f"{allowed}; {how}" + ("" if quiet else ": not judged"))
+        (failed if quiet else unsure).append(f"the controller missed {overruns} periods, the machine's own stalls "
+                                             f"explain {allowed}; {how}" + ("" if quiet else ": not judged"))
     if not safe_late:
         failed.append(f"commands not safe (torque 0, clutch open, work mode 0) from {SAFE_LATEST_S:g} s after the "
                       "rig's last burst")
@@ -1040,44 +1040,59 @@ def check_port(iface: str, program: Path | None = None, flood_s: float = 1.0) ->
 
 
 def write_report(out: Path, checks: dict) -> Path:
-    lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", ""]
-    for name in CHECKS:
-        if name in checks:
-            c = checks[name]
-            lines += [f"## {name}: {c['verdict']}", "", "```", json.dumps(c, indent=2), "```", ""]
-    lines += ["INCONCLUSIVE: the machine did not keep time well enough to judge that part (its reason is in",
-              "`inconclusive`); it fails the run only under `pyhil hil --strict` (make hil HIL_STRICT=1).", "",
-              "Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`)."]
+    """hil_report.md: a table of the checks (verdict, figures, reason), then each
+    check's record as in hil_checks.json."""
+    lines = ["# HIL regression (SocketCAN)", "", f"Interface: {checks['iface']}; scenario: {checks['scenario']}", "",
+             "| check | verdict | figures | reason |", "|---|---|---|---|"]
+    names = [n for n in CHECKS if n in checks]
+    for name in names:
+        c = checks[name]
+        cells = (name, f"**{c['verdict']}**", _figures(name, c) or "-", _reason(name, c) or "-")
+        lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
+    lines += ["", "INCONCLUSIVE: the machine did not keep time well enough to judge that part (the reason",
+              "column, `inconclusive` in the record); it fails the run only under `pyhil hil --strict`",
+              "(make hil HIL_STRICT=1). In a record, `pass` is the measurement's own result and `verdict`",
+              "what it counts as. Plots and the lockstep run's report: lockstep/report.md (from `pyhil run`).", ""]
+    for name in names:
+        lines += [f"## {name}: {checks[name]['verdict']}", "", "```json", json.dumps(checks[name], indent=2), "```", ""]
     path = out / "hil_report.md"
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text("\n".join(lines))
     return path
 
 
 def summary(name: str, c: dict) -> str:
     """One line for check `name`: its verdict, why, and its figures."""
+    reason, detail = _reason(name, c), _figures(name, c)
+    return f"hil: {name} {c['verdict']}" + (f": {reason}" if reason else "") + (f" ({detail})" if detail else "")
+
+
+def _reason(name: str, c: dict) -> str:
     reason = c.get("why") or c.get("inconclusive") or ""
     if name == "port":
         reason = "; ".join(f"{k}: {c[k].get('why') or c[k].get('inconclusive')}" for k in ("flood_and_stop", "link")
                            if c[k]["verdict"] in (FAIL, INCONCLUSIVE))
         if c["link"]["verdict"] == SKIPPED:
             reason = "; ".join(x for x in (reason, f"link {SKIPPED}: {c['link'].get('skipped')}") if x)
+    return reason
+
+
+def _figures(name: str, c: dict) -> str:
     figures = {
         "lockstep": lambda: f"{c['lockstep_speed_x']}x real time, max velocity difference to sim "
                             f"{c['table3_vs_sim']['max_err_mps']:.4f} m/s",
         "controller_death": lambda: f"noticed after {c['noticed_after_ms']} ms, torque zero after "
                                     f"{c['plant_torque_zero_after_ms']} ms",
         "realtime": lambda: f"period error p50 {c['period_err_p50_us']} us, p99 {c['period_err_p99_us']} us, max "
-                            f"{c['period_err_max_us']} us, overruns {c['overruns']} (the machine explains "
-                            f"{c.get('overruns_machine_explains')}); runs {c['attempts']}",
+                            f"{c['period_err_max_us']} us, {c['overruns']} missed periods ({c.get('overruns_machine_explains')} "
+                            f"of them explained by the machine's own stalls); runs {c['attempts']}",
         "faults": lambda: f"{len(c['fault_verdicts'])} fault verdicts as in sim",
         "port": lambda: (lambda f: f"PtCmd per 10 ms {f.get('ptcmd_per_10ms')}, {f.get('frames_lost')} frames lost, "
                                    f"rx_overflow {f.get('rx_overflow')}; runs {f.get('attempts')}")(c["flood_and_stop"]),
     }
     try:
-        detail = figures[name]()
+        return figures[name]()
     except (KeyError, TypeError):  # a check that failed before its figures (an exception)
-        detail = ""
-    return f"hil: {name} {c['verdict']}" + (f": {reason}" if reason else "") + (f" ({detail})" if detail else "")
+        return ""
 
 
 def _checks_arg(text: str) -> tuple[str, ...]:
