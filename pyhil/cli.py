@@ -100,14 +100,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         written += ", trace.mf4"
     report = None if args.no_report else write_report(args.out)
     def per_100km(v) -> str:  # None: no distance driven
-        return "-" if v is None else f"{v}"
+        return "-" if v is None else f"{v:.3f}"
 
     n_sw = len(s["mode_switches"])
     print(f"{s['distance_km']:.2f} km, {per_100km(s['fuel_L_per_100km'])} L/100 km, "
           f"{per_100km(s['elec_kWh_per_100km'])} kWh/100 km, "
           f"SoC {s['soc_initial_pct']:.1f} -> {s['soc_final_pct']:.1f} %, "
           f"{n_sw} energy-mode switch{'' if n_sw == 1 else 'es'}, {s['sim_s'] / max(s['wall_s'], 1e-9):.0f}x real time")
-    print(f"wrote {args.out}/{written}" + (f", {report}" if report else ""))
+    print(f"wrote in {args.out}: {written}" + (f", {report.name}" if report else ""))
     if not s["complete"]:
         return 130
     # Like `pyhil faults` and `pyhil regress`: a run whose own verdict failed is no success.

@@ -158,6 +158,12 @@ def test_compare_needs_two_samples_at_least(tmp_path, capsys, n):
     assert "--samples" in err and "at least 2" in err and "Traceback" not in err
 
 
+def test_compare_of_a_file_says_it_is_no_run_folder(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    assert cli.main(["compare", str(tmp_path / "afile"), str(tmp_path / "afile")]) == 2
+    assert "afile: a file, not a run folder" in capsys.readouterr().err
+
+
 def test_compare_of_a_folder_without_trace_is_a_user_error(tmp_path, capsys):
     assert cli.main(["compare", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err

@@ -50,6 +50,8 @@ class TraceWriter:
 def read_trace(path: Path) -> dict[str, np.ndarray]:
     """Every column: floats (NaN where empty), the mode columns as names."""
     if not path.is_file():
+        if path.parent.is_file():
+            raise TraceError(f"{path.parent}: a file, not a run folder (give the --out folder of a `pyhil run`)")
         raise TraceError(f"{path}: no trace (write one with `pyhil run`)")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:

@@ -10,6 +10,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 from pyhil.errors import UserError
@@ -41,6 +42,20 @@ def arm_sizes(cpu: str) -> tuple[int, int, int] | None:
     out = subprocess.run(["arm-none-eabi-size", "-t", str(lib)], check=True, capture_output=True, text=True)
     text, data, bss = out.stdout.strip().splitlines()[-1].split()[:3]
     return int(text), int(data), int(bss)
+
+
+def reference_loop_s() -> float:
+    """Wall seconds of 10 M Python additions, best of three: the rig is pure Python, so
+    its speed scales with this on a given machine (figures of two machines, or of one
+    shared machine at two times, compare through it)."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(10_000_000):
+            total += i
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def rig_wall_s(bus: str) -> float:
@@ -102,6 +117,8 @@ def run(args=None) -> int:
     verdict = "ok" if per_step <= GOAL_INSTR_PER_STEP else "OVER GOAL"
     print(f"vcu_step, x86-64 -O2: {per_step:.0f} instructions per 10 ms step "
           f"(mean over {steps} demo steps; goal <= {GOAL_INSTR_PER_STEP}: {verdict})")
+    ref = reference_loop_s()
+    print(f"python reference: 10 M additions in {ref:.2f} s (best of three; the rig's speed scales with it)")
     for bus, goal in (("ideal", 1000), ("sim", 200)):
         wall = rig_wall_s(bus)
         speed = 1313.0 / wall
