@@ -112,6 +112,41 @@ def test_a_frozen_sender_repeating_slower_than_its_timeout_is_never_taken(lib, m
     assert taken == 0
 
 
+def test_an_overrun_is_no_silence_of_the_senders(lib):
+    """A controller overrun (vcu_tick_missed) ages the sources but is no silence of a
+    sender: the frames that queued during it are judged by their counter. A stuck
+    drive-motor controller replaying 2 frames got a reference and a stale frame taken
+    after each overrun of 3 periods (third outside review); a healthy sender's queued
+    frames are taken in the same tick; a sender really silent for 40 ms of tasks run
+    still starts a new sequence."""
+    codec = FrameCodec()
+    frames = [codec.encode("TMC_Status", {"tm_spd_rpm": 1190}, counter=c) for c in range(16)]
+    stuck = Vcu(lib)
+    healthy = Vcu(lib)
+    for k in range(20):  # both in: the stuck one's loop starts after this
+        for v in (stuck, healthy):
+            v.rx_frames([frames[k % 16]])
+            v.task_10ms()
+    loop = [frames[2], frames[3]]  # its last two frames (counters 2, 3), round and round
+    taken = 0
+    for _ in range(5):
+        for _ in range(10):
+            taken += stuck.rx_frames([loop[0]]) + stuck.rx_frames([loop[1]])
+            stuck.task_10ms()
+        stuck.tick_missed(3)
+        taken += stuck.rx_frames(loop + loop)  # what queued during the overrun
+        stuck.task_10ms()
+    assert taken == 0 and stuck.last_outputs().fault_flags & Fault.TM_LOST
+
+    healthy.tick_missed(3)
+    assert healthy.rx_frames([frames[20 % 16], frames[21 % 16], frames[22 % 16]]) == 3, "in sequence: taken"
+    healthy.task_10ms()
+    assert not healthy.last_outputs().fault_flags & Fault.TM_LOST
+    for _ in range(4):
+        healthy.task_10ms()  # 40 ms of tasks without a frame: a silence
+    assert healthy.rx_frames([frames[9]]) == 0 and healthy.rx_frames([frames[10]]) == 1
+
+
 def test_a_frozen_engine_ecu_repeating_slowly_keeps_the_engine_off(bench):
     """The review's case at system level: the engine ECU frozen (one frame, its speed
     400 rpm above the shaft) repeated every 40 ms. It was valid 3 tasks in 4: the

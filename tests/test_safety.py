@@ -284,14 +284,14 @@ def test_a_bad_calibration_is_rejected_without_starting(lib, field, value):
 # outside.
 CALIB_BREAKS = [
     ({"soc_cs_c01pct": 6500}, "soc_cs_c01pct"), ({"soc_cd_c01pct": 10001}, "soc_cd_c01pct"),
-    ({"soc_cs_margin_c01pct": 3500}, "soc_cs_margin_c01pct"), ({"v_clutch_off_c01kmh": 4201}, "v_clutch_off"),
+    ({"soc_cs_margin_c01pct": 3500}, "soc_cs_margin_c01pct"), ({"v_clutch_off_c01kmh": 4101}, "v_clutch_off_c01kmh + 100"),
     ({"v_clutch_regen_min_c01kmh": 3801}, "v_clutch_regen_min"), ({"eng_spd_max_rpm": 1399}, "eng_spd_min_rpm + 200"),
     ({"pedal_deadband_pml": 20, "pedal_both_pml": 20}, "pedal_deadband_pml < pedal_both_pml"),
     ({"regen_pedal_fade_start_pml": 900}, "regen_pedal_fade"),
     ({"regen_pedal_fade_end_pml": 1001}, "regen_pedal_fade"), ({"regen_trq_max_dNm": -1}, "regen_trq_max_dNm"),
     ({"apu_pwr_min_hW": 0}, "apu_pwr_min_hW"), ({"apu_pwr_min_hW": 451}, "apu_pwr_max_hW"),
     ({"eta_elec_pct": 101}, "eta_elec_pct"), ({"e2e_max_counter_step": 0}, "e2e_max_counter_step"),
-    ({"e2e_fault_frames": 0}, "e2e_fault_frames"), ({"rx_timeout_cycles": 0}, "rx_timeout_cycles"),
+    ({"e2e_fault_frames": 0}, "e2e_fault_frames"), ({"rx_timeout_cycles": 1}, "2 <= rx_timeout_cycles"),
     ({"soc_jump_confirm_frames": 0}, "soc_jump_confirm_frames"), ({"spd_plaus_steps": 0}, "spd_plaus_steps"),
     ({"eng_spd_plaus_steps": 0}, "eng_spd_plaus_steps"), ({"trq_mon_steps": 0}, "trq_mon_steps"),
     ({"regen_spd_min_rpm": -1}, "regen_spd_min_rpm"), ({"clutch_hold_min_rpm": 1201}, "clutch_hold_min_rpm"),
@@ -334,7 +334,7 @@ def test_each_condition_of_the_calibration_check_is_enforced(lib, change, named)
 # The edges the check allows (<= and >= rather than < and >), the safety envelope's
 # included, in two calibrations: every upper edge at once, every lower edge at once.
 CALIB_EDGES_HIGH = {
-    "soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4200, "v_clutch_regen_min_c01kmh": 3800,
+    "soc_cd_c01pct": 10000, "v_clutch_off_c01kmh": 4100, "v_clutch_regen_min_c01kmh": 3800,
     "regen_pedal_fade_end_pml": 1000, "apu_pwr_min_hW": 450, "eta_elec_pct": 100, "charge_spd_max_c01kmh": 100,
     "clutch_hold_min_rpm": 1200,  # = eng_spd_min_rpm
     # the safety envelope
@@ -348,7 +348,7 @@ CALIB_EDGES_HIGH = {
 }
 CALIB_EDGES_LOW = {
     "regen_trq_max_dNm": 0, "eta_elec_pct": 50, "drive_rate_max_dNm_per_step": 1, "eng_spd_plaus_rpm": 1,
-    "rx_timeout_cycles": 1, "e2e_max_counter_step": 1, "e2e_fault_frames": 1, "soc_jump_confirm_frames": 1,
+    "rx_timeout_cycles": 2, "e2e_max_counter_step": 1, "e2e_fault_frames": 1, "soc_jump_confirm_frames": 1,
     "spd_plaus_steps": 1, "eng_spd_plaus_steps": 1, "trq_mon_steps": 1, "regen_spd_min_rpm": 0,
     "pedal_deadband_pml": 0, "bms_pwr_tol_hW": 0, "bms_pwr_tol_pct": 0, "aux_pwr_hW": 0, "trq_mon_tol_dNm": 0,
     "trq_mon_tol_pct": 0,

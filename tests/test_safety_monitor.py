@@ -195,6 +195,19 @@ def test_trusted_view_reads_the_pedals():
     assert r.step(cmd(tm=50.0, brk=5000.0), brk=2.0) == {"R1_brake": 1}
 
 
+def test_the_trusted_view_takes_each_message_from_its_second_frame():
+    """As the controller does: the first frame is the counter's reference, so a 10 ms
+    message counts from slot 1 and a 20 ms one (limits, BMS) from slot 2 (third outside
+    review: all were taken at slot 1, the monitor judging by limits the controller
+    could not have yet)."""
+    r = Rig(plant(), trusted=True)
+    slow = {r.view.ids[n] for n in ("TMC_Limits", "ISG_Limits", "BMS_Status", "BMS_Limits")}
+    r.step(cmd(), n=2)  # slots 0 and 1
+    assert {fid for fid, lost in r.view.lost_by_id.items() if lost} == slow
+    r.step(cmd())
+    assert not any(r.view.lost_by_id.values())
+
+
 WINDOWS = {  # (cycle start, length, SoC): where each part of the strategy works
     "cd_engine_clutch": (1228, 78, 50.0),
     "cs_series": (25, 40, 29.5),

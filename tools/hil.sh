@@ -17,6 +17,9 @@ OUT=${HIL_OUT:-results/hil}
 # lockstep slower, never wrong, so the limit is only against a hang (CI stops at 90 min).
 HIL_VM_TIMEOUT=${HIL_VM_TIMEOUT:-4800}
 IFACE=${HIL_IFACE:-vcan0}
+# The vcan suite: a folder of scenarios with [expect] tables, or one scenario file
+# (make hil HIL_SUITE=my/scenarios runs the user's own, in the VM too).
+SUITE=${HIL_SUITE:-scenarios/hil}
 PY=.venv/bin/python
 export MPLCONFIGDIR=${MPLCONFIGDIR:-/tmp/mpl-hil}
 mkdir -p "$OUT"
@@ -30,7 +33,7 @@ run_here() {
   local strict=()
   [ "${HIL_STRICT:-0}" = 1 ] && strict=(--strict)
   "$PY" -m pyhil hil --iface "$IFACE" --out "$OUT" "${strict[@]}" || rc=$?
-  "$PY" -m pyhil regress scenarios/hil --bus "socketcan:$IFACE" --workers 1 --out "$OUT/regress" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
+  "$PY" -m pyhil regress "$SUITE" --bus "socketcan:$IFACE" --workers 1 --out "$OUT/regress" || { r=$?; [ "$rc" -ne 0 ] || rc=$r; }
   return "$rc"
 }
 
@@ -54,7 +57,7 @@ if [ -x .venv/bin/vng ] && [ -n "$kernel" ] && command -v qemu-system-x86_64 >/d
   guest=$(mktemp /tmp/hil-guest.XXXXXX.sh)
   cat >"$guest" <<GUEST
 #!/bin/bash
-cd "$ROOT" && HIL_IN_GUEST=1 HIL_OUT="$OUT" HIL_IFACE="$IFACE" HIL_STRICT="${HIL_STRICT:-0}" bash tools/hil.sh
+cd "$ROOT" && HIL_IN_GUEST=1 HIL_OUT="$OUT" HIL_IFACE="$IFACE" HIL_SUITE="$SUITE" HIL_STRICT="${HIL_STRICT:-0}" bash tools/hil.sh
 echo "hil-guest-exit=\$?"
 GUEST
   chmod +x "$guest"
@@ -71,6 +74,7 @@ GUEST
   set -e
   code=$(sed -n 's/.*hil-guest-exit=\([0-9]*\).*/\1/p' "$log" | tail -n 1)
   rm -f "$guest"
+  [ -z "$code" ] || rm -f "$log"  # the run finished: its output is above; keep the log only for a VM that did not
   if [ -z "$code" ]; then
     if [ "$vm" -eq 124 ]; then
       echo "hil: the VM run was stopped after HIL_VM_TIMEOUT=$HIL_VM_TIMEOUT s (a loaded machine? raise it: make hil HIL_VM_TIMEOUT=9000; log: $log)" >&2

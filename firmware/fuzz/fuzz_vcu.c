@@ -328,7 +328,6 @@ static void model_age(fz_model_t *m, uint64_t ms)
         const uint64_t a = (uint64_t)m->slot[k].age_ms + ms;
         m->slot[k].age_ms = (uint16_t)((a > 65535u) ? 65535u : a);
     }
-    m->clock_ms += ms;
 }
 
 static uint16_t model_valid(const fz_model_t *m)
@@ -686,6 +685,7 @@ static void fz_task(fz_ctx_t *c)
     }
     model_age(m, 10u);
     m->time_ms += 10u;
+    m->clock_ms += 10u; /* silences count the tasks that ran, not missed periods */
     m->img.valid = model_valid(m);
     vcu_outputs_t out;
     if (vcu_last_outputs(&c->v, &out) != VCU_OK) {

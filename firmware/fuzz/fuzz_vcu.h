@@ -74,7 +74,7 @@ typedef struct {
     fz_slot_t slot[FZ_RX_COUNT];
     vcu_inputs_t img; /* decoded values; .valid is the model's mask */
     uint32_t time_ms;
-    uint64_t clock_ms; /* time_ms without a wrap, for the senders' silences */
+    uint64_t clock_ms; /* 10 ms per task run (missed periods not), for the senders' silences */
     uint32_t tasks;
     /* driver-facing state, as the rules define it */
     uint16_t brk_held_pml;

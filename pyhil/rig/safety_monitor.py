@@ -111,6 +111,7 @@ class BusView:
         self.ids = {m.name: m.frame_id for m in msgs}
         self.dlc = {m.frame_id: m.length for m in msgs}
         self.timeout_ms = {m.frame_id: m.cycle_time * limits.rx_timeout_cycles for m in msgs}
+        self._second_slot = {m.frame_id: m.cycle_time // 10 for m in msgs}  # the slot of a message's second frame
         self.last_ok: dict[int, int] = {}  # slot of the last accepted frame
         self.last_auth: dict[int, int] = {}  # slot of the last authentic frame
         self.counter: dict[int, int] = {}
@@ -173,8 +174,12 @@ class BusView:
                     self.brk_pml = (v >> self._brk[0]) & self._brk[1]
                     self.pedal_new = True
                     break
-            if k == 1:  # every message is sent in slot 0, and on time after it
-                self.lost_by_id = dict.fromkeys(self.lost_by_id, False)
+            # Every message is sent in slot 0 and on time after it: each is taken from
+            # its second frame, slot 1 for the 10 ms ones, slot 2 for the 20 ms ones.
+            if k <= 2:
+                for fid in self.lost_by_id:
+                    if k >= self._second_slot[fid]:
+                        self.lost_by_id[fid] = False
                 self.ecu_fresh = True
             return
         last_ok = self.last_ok

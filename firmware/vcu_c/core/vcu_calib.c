@@ -96,8 +96,10 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
          "soc_cs_c01pct < soc_cd_c01pct <= 10000"},
         {(uint8_t)((uint32_t)c->soc_cs_c01pct + c->soc_cs_margin_c01pct < c->soc_cd_c01pct),
          "soc_cs_c01pct + soc_cs_margin_c01pct < soc_cd_c01pct"},
-        {(uint8_t)(c->v_clutch_off_c01kmh <= c->v_clutch_on_c01kmh),
-         "v_clutch_off_c01kmh <= v_clutch_on_c01kmh"},
+        /* At least 1 km/h of hysteresis: with none a wheel speed moving by 0.01 km/h
+         * around the clutch-on speed switched the clutch every task (third review). */
+        {(uint8_t)((uint32_t)c->v_clutch_off_c01kmh + 100u <= c->v_clutch_on_c01kmh),
+         "v_clutch_off_c01kmh + 100 <= v_clutch_on_c01kmh"},
         {(uint8_t)(c->v_clutch_regen_min_c01kmh <= c->v_clutch_off_c01kmh),
          "v_clutch_regen_min_c01kmh <= v_clutch_off_c01kmh"},
         /* The clutch closes only at shaft speeds from eng_spd_min_rpm and from the one at
@@ -161,13 +163,15 @@ static void calib_rules(const vcu_calib_t *c, calib_rule_t r[CALIB_RULES])
         {(uint8_t)(c->trq_mon_tol_dNm <= 1000u), "trq_mon_tol_dNm <= 1000"},
         {(uint8_t)(c->trq_mon_tol_pct <= 25u), "trq_mon_tol_pct <= 25"},
         {(uint8_t)((c->trq_mon_steps >= 1u) && (c->trq_mon_steps <= 25u)), "1 <= trq_mon_steps <= 25"},
-        /* Input supervision: a source lost within 5 cycles (50 ms for the pedal); the
+        /* Input supervision: a source lost within 5 cycles (50 ms for the pedal), and
+         * not at 1 (a frame one tick late would be a safe stop, and the next frame
+         * only a reference: two tasks lost, third review); the
          * alive counter may skip two frames (AUTOSAR E2E practice: at 14 only a repeat
          * and one step back were refused); a run of bad frames loses the source by the
          * timeout anyway, 10 is twice the longest; a wrong wheel speed is replaced
          * within 500 ms, a real SoC step taken within 1 s (BMS_Status: 20 ms). */
-        {(uint8_t)((c->rx_timeout_cycles >= 1u) && (c->rx_timeout_cycles <= 5u)),
-         "1 <= rx_timeout_cycles <= 5"},
+        {(uint8_t)((c->rx_timeout_cycles >= 2u) && (c->rx_timeout_cycles <= 5u)),
+         "2 <= rx_timeout_cycles <= 5"},
         {(uint8_t)((c->e2e_max_counter_step >= 1u) && (c->e2e_max_counter_step <= 3u)),
          "1 <= e2e_max_counter_step <= 3"},
         {(uint8_t)((c->e2e_fault_frames >= 1u) && (c->e2e_fault_frames <= 10u)),

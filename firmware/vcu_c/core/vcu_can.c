@@ -305,11 +305,18 @@ static void advance_status_phase(vcu_t *v, uint32_t ms)
     v->status_phase_ms = (v->status_phase_ms + (ms % PHSB_VCU_STATUS_CYCLE_MS)) % PHSB_VCU_STATUS_CYCLE_MS;
 }
 
-static void age_slots(vcu_t *v, uint32_t ms)
+/* The ages run on time, missed periods included. The senders' silences run on the
+ * tasks that ran (quiet_ms, aged by vcu_task_10ms alone): the frames queued during an
+ * overrun are read after vcu_tick_missed, and a sender that went on sending through it
+ * was not silent (a stuck one would otherwise get a reference and a stale frame taken
+ * after each overrun: third outside review). */
+static void age_slots(vcu_t *v, uint32_t ms, uint8_t task_ran)
 {
     for (uint32_t i = 0u; i < (uint32_t)PHSB_MSG_COUNT; i++) {
         v->rx[i].age_ms = sat_u16_u32((uint32_t)v->rx[i].age_ms + ms);
-        v->rx[i].quiet_ms = sat_u16_u32((uint32_t)v->rx[i].quiet_ms + ms);
+        if (task_ran != 0u) {
+            v->rx[i].quiet_ms = sat_u16_u32((uint32_t)v->rx[i].quiet_ms + ms);
+        }
     }
 }
 
@@ -321,7 +328,7 @@ int32_t vcu_task_10ms(vcu_t *v)
     if (v->cal_ok == 0u) {
         return VCU_ERR_STATE;
     }
-    age_slots(v, VCU_STEP_MS);
+    age_slots(v, VCU_STEP_MS, 1u);
     vcu_inputs_t in = v->rx_in;
     in.valid = rx_valid_mask(v);
     vcu_outputs_t out;
@@ -342,7 +349,7 @@ int32_t vcu_tick_missed(vcu_t *v, uint32_t periods)
     }
     /* Ages saturate at 65.535 s, far beyond any timeout: clamp the product first. */
     const uint32_t ms = ((periods < 6554u) ? periods : 6554u) * VCU_STEP_MS;
-    age_slots(v, ms);
+    age_slots(v, ms, 0u);
     advance_status_phase(v, ms);
     return VCU_OK;
 }

@@ -114,7 +114,7 @@ typedef struct {
 /* Supervision state of one received message. */
 typedef struct {
     uint16_t age_ms;   /* since the last good frame (saturating) */
-    uint16_t quiet_ms; /* since the last authentic frame, good or not (saturating) */
+    uint16_t quiet_ms; /* tasks run since the last authentic frame, good or not, in ms (saturating) */
     uint8_t last_counter;
     uint8_t bad_run;  /* consecutive bad frames */
     uint8_t seq_wait; /* in-sequence frames still needed after a counter jump */
@@ -210,7 +210,9 @@ int32_t vcu_step(vcu_t *v, const vcu_inputs_t *in, vcu_outputs_t *out);
 int32_t vcu_rx_frame(vcu_t *v, uint32_t id, const uint8_t *data, uint8_t dlc);
 int32_t vcu_task_10ms(vcu_t *v);
 /* The port missed this many 10 ms periods (an overrun): the receive supervision ages
- * by them, so timeouts keep counting in time rather than in tasks run. */
+ * by them, so timeouts keep counting in time rather than in tasks run. A sender's
+ * silence (after which its next frame is only a reference) counts tasks run: the
+ * frames that queued during the overrun are in sequence. */
 int32_t vcu_tick_missed(vcu_t *v, uint32_t periods);
 /* 1 and a frame to send, 0 when the queue is empty, < 0 on error (VCU_ERR_STATE: not
  * initialised, so a loop `while (vcu_tx_pop(..) == 1)` ends on it too). */
