@@ -16,6 +16,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 from pyhil.controller import SRC_ALL, EnergyMode, Fault, Inputs, Outputs, Src, Vcu, WorkMode, load_library
 
 LIB = load_library()
+ENG_SPD_MAX_RPM = Vcu.default_calib(LIB).eng_spd_max_rpm  # above it the clutch opens
 AREA = Area()
 ETA = 0.90
 AUX_KW = 3.0
@@ -165,9 +166,9 @@ class Drive(RuleBasedStateMachine):
                 and o.energy_mode != EnergyMode.EV and o.work_mode != WorkMode.SAFE):
             v_used = i.veh_spd_kmh
             shaft = abs(round(i.tm_spd_rpm))
-            assert v_used < 38.0 + 0.01 or shaft > 2050, "clutch opened above the off speed"
+            assert v_used < 38.0 + 0.01 or shaft > ENG_SPD_MAX_RPM, "clutch opened above the off speed"
             if o.td_Nm < 0:
-                assert v_used < 20.0 + 0.01 or shaft > 2100, "clutch opened in high-speed regen above the hold"
+                assert v_used < 20.0 + 0.01 or shaft > ENG_SPD_MAX_RPM, "clutch opened in high-speed regen above the hold"
         # Clutch: closes only at or above the speed threshold (wheel speed as used).
         if o.clutch_closed and (p is None or not p.clutch_closed):
             v_used = i.veh_spd_kmh if i.valid & Src.SPEED else AREA.params.vehicle.kmh_from_shaft_rpm(
