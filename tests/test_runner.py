@@ -44,6 +44,16 @@ def runs(tmp_path_factory, lib):
     return out
 
 
+def test_the_first_energy_mode_is_the_first_one_decided(tmp_path, lib):
+    """On a bus the controller takes each sender from its second frame (the first is
+    the counter's reference), so at key-on it waits 20 ms for the SoC in safe stop. Its
+    first energy mode is the one it decides then, not the EV it reports before: the
+    regression suite read EV -> CD at 0.02 s on every run starting in CD."""
+    sc = replace(short(30.0), soc_initial_pct=50.0)
+    s = Loop(sc, "sim", lib=lib).run(tmp_path).summary
+    assert s["energy_mode_first"] == "CD" and s["mode_switches"] == []
+
+
 def test_outputs_written(runs):
     for bus, (d, _res) in runs.items():
         s = json.loads((d / "summary.json").read_text())

@@ -263,7 +263,7 @@ class _Stats:
         self.soc_min = self.soc_max = self.soc0
         self.switches: list[dict] = []
         self.mode: int | None = None
-        self.first_mode: int | None = None  # the energy mode of the controller's first step
+        self.first_mode: int | None = None  # the controller's first energy mode out of its key-on safe stop
         self.err_max = 0.0
         self.err_sq = 0.0
         self.behind_steps = 0  # steps more than BEHIND_KMH slower than the cycle
@@ -284,7 +284,9 @@ class _Stats:
         elif soc > self.soc_max:
             self.soc_max = soc
         em = modes[0]
-        if em != self.mode:
+        if self.mode is None and modes[1] == WorkMode.SAFE:
+            pass  # key-on: no energy mode decided until the sources are in (the SoC 20 ms after the start)
+        elif em != self.mode:
             if self.mode is None:
                 self.first_mode = em
             else:
