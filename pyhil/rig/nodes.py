@@ -214,10 +214,10 @@ class RigNodes:
                              None if aux is None else aux["brk_fric_req_daNm"])
 
     def fault_flags(self) -> int:
-        """The controller's fault flags as the rig knows them now: read from the
-        in-process controller, or the latest VCU_Status over CAN."""
-        flags = self.transport.fault_flags() if self.transport.reads_flags else None
-        return self.status_flags if flags is None else flags
+        """The controller's fault flags as the bus shows them now: the latest VCU_Status
+        (100 ms), on every bus alike, so a sim trace and a SocketCAN trace agree line for
+        line (the fault checks read the in-process flags every task where they can)."""
+        return self.status_flags
 
     def _decode(self, fid: int, data: bytes) -> dict:
         """cantools decodes; a payload equal but for counter and checksum reuses it."""
