@@ -61,10 +61,16 @@ echo "fuzz: safety self-test (each check of the safety oracle must catch its fau
 # The ledger: one line per run that ended clean (finished or interrupted), with a hash
 # of every source the harnesses are built from. Executions add up only on the same
 # hash: any change to the core, the harnesses or their build starts the count again.
+# The hash is of the code without its comments (gcc's preprocessor drops them and
+# keeps the directives): ACSL contracts and comments do not change what is fuzzed.
 LEDGER="$OUT/ledger.tsv"
 FLAVOUR=full; [ -z "${FUZZ_LEAN:-}" ] || FLAVOUR=lean
-SRC_HASH=$({ find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) -print0 \
-  | LC_ALL=C sort -z | xargs -0 sha256sum; "$CC" --version | head -1; } | sha256sum | cut -c1-16)
+code_of() { # a source without its comments (the file itself where gcc cannot)
+  case "$1" in *.mk) cat "$1" ;; *) gcc -fpreprocessed -dD -E -P "$1" 2>/dev/null || cat "$1" ;; esac
+}
+SRC_HASH=$({ find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) -print \
+  | LC_ALL=C sort | while read -r f; do printf '%s\n' "$f"; code_of "$f" | sha256sum; done
+  "$CC" --version | head -1; } | sha256sum | cut -c1-16)
 ledger_execs() { # executions of harness $1 on these sources
   [ -f "$LEDGER" ] || { echo 0; return; }
   awk -F'\t' -v h="$1" -v s="$SRC_HASH" '$2 == h && $3 == s { n += $5 } END { print n + 0 }' "$LEDGER"
