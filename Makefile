@@ -107,7 +107,7 @@ fuzz-long: setup ## the long run: each harness of FUZZ_TARGETS to 10 M clean exe
 	@FUZZ_OUT=build/fuzz-long FUZZ_GOAL=10000000 FUZZ_LEAN=1 FUZZ_WAIVE=$(FUZZ_WAIVE) FUZZ_TARGETS="$(FUZZ_TARGETS)" \
 	  nice -n 19 firmware/fuzz/run.sh
 
-prove: setup ## Frama-C over the core: EVA 0 alarms for any calls, calibration, frames (firmware/prove/eva_main.c); WP proves the contracts of wp.opts
+prove: setup ## Frama-C over the core: EVA 0 alarms for any calls, calibration, frames (firmware/prove/eva_main.c); WP proves every ACSL contract (the safety rules, the E2E helpers; firmware/prove/wp.opts)
 	$(PY) -m pyhil prove
 
 regress: build ## the in-process regression suite (scenarios/regression, sim bus, parallel): JUnit, Markdown, HTML in results/regress

@@ -163,3 +163,67 @@ def test_a_function_called_but_never_reached_fails():
     r = prove.parse_eva(CLEAN.replace("Semantically reached functions = 182", "Semantically reached functions = 150"),
                         INLINES)
     assert r.dead_functions == 32 and not r.ok
+
+
+def test_a_postcondition_eva_leaves_to_wp_is_no_alarm_but_the_report_decides():
+    """EVA reports the contracts' relational postconditions unknown; WP proves them, and
+    the status report fails the run if neither did."""
+    post = ("[eva:alarm] firmware/vcu_c/core/vcu_fxp.h:13: Warning: \n"
+            "  function vcu_min_i32_0: postcondition got status unknown.\n")
+    r = prove.parse_eva(post + CLEAN, INLINES)
+    assert r.alarms == [] and r.ok
+    r = prove.parse_eva(post + CLEAN.replace("   128 Total", "     1 To be validated\n   129 Total"), INLINES)
+    assert not r.ok
+    pre = ("[eva:alarm] firmware/vcu_c/core/vcu_step.c:237: Warning: \n"
+           "  function vcu_safety_tx: precondition got status unknown.\n")
+    assert prove.parse_eva(pre + CLEAN, INLINES).alarms != []
+
+
+def test_the_goals_of_every_wp_pass_add_up():
+    text = CLEAN.replace("[wp] Proved goals:   13 / 13",
+                         "[wp] Proved goals:   13 / 13\n[wp] Proved goals:  800 / 801")
+    r = prove.parse_eva(text, INLINES)
+    assert (r.wp_proved, r.wp_goals) == (813, 814) and not r.ok
+
+
+def test_the_safety_rules_stay_under_wp():
+    """make prove's WP passes cover the safety hooks, and the hooks' contracts state the
+    rules docs/safety.md lists as proven (a rule dropped from the contract, or the hook
+    dropped from wp.opts, would leave the rule unproven without a failing goal)."""
+    root = Path(__file__).resolve().parents[1]
+    opts = prove.read_opts(root / prove.PROVE / prove.WP_OPTS)
+    passes = " ".join(opts).split("-then")
+    assert "-wp-fct vcu_safety_tx" in passes[1] and "-wp-fct" not in passes[0]
+    skipped = opts[opts.index("-wp-skip-fct") + 1].split(",")
+    assert not {"vcu_safety_rx", "vcu_safety_init", "vcu_safety_rules_hold"} & set(skipped)
+    header = (root / prove.CORE / "vcu_safety.h").read_text()
+    for rule in ("brake_priority", "no_drive_unless_allowed", "torque_cut_stops", "latch_kept", "direction",
+                 "engine_speed", "limits", "rate", "next_step", "cut_latches", "release_by_driver", "brake_held",
+                 "both_pedals", "drive_gate"):
+        assert f"ensures {rule}:" in header, rule
+    safety_doc = (root / "docs" / "safety.md").read_text()
+    for rule in ("brake_priority", "torque_cut_stops", "engine_speed", "release_by_driver"):
+        assert f"`{rule}`" in safety_doc, rule
+
+
+def test_goals_are_counted_from_the_schedule_and_the_valid_lines():
+    """WP 25's "Proved goals" undercounts a pass with lets; each goal's own line decides."""
+    text = CLEAN.replace("[wp] Proved goals:   13 / 13",
+                         "[wp] 2 goals scheduled\n[wp] [Z3 4.8.12 (counterexamples)] Goal typed_a_ensures : Valid (2s)\n"
+                         "[wp] Proved goals:   12 / 13")
+    r = prove.parse_eva(text, INLINES)
+    assert (r.wp_proved, r.wp_goals) == (2, 2) and r.ok
+    r = prove.parse_eva(text.replace("2 goals scheduled", "3 goals scheduled"), INLINES)
+    assert (r.wp_proved, r.wp_goals) == (2, 3) and not r.ok
+
+
+def test_dead_properties_pass_only_when_wp_proved_each():
+    dead = ("[  Dead   ] Loop assigns (file firmware/vcu_c/core/vcu_fxp.h, line 132)\n"
+            "            Locally valid, but unreachable.\n"
+            "[Unreachable] Unreachable loop (file firmware/vcu_c/core/vcu_fxp.h, line 133) (after it)\n")
+    report = CLEAN.replace("   128 Total", "     1 Dead properties\n     1 Unreachable\n   130 Total")
+    assert prove.parse_eva(report.replace("--- Status", dead + "--- Status"), INLINES).ok
+    other = dead.replace("Locally valid, but unreachable.", "Unknown, but unreachable.")
+    assert not prove.parse_eva(report.replace("--- Status", other + "--- Status"), INLINES).ok
+    assert not prove.parse_eva(report, INLINES).ok
+

@@ -71,14 +71,20 @@ code_of() { # a source without its comments (the file itself where gcc cannot)
 SRC_HASH=$({ find firmware/vcu_c/core "$FUZZ" -type f \( -name '*.c' -o -name '*.h' -o -name '*.mk' \) -print \
   | LC_ALL=C sort | while read -r f; do printf '%s\n' "$f"; code_of "$f" | sha256sum; done
   "$CC" --version | head -1; } | sha256sum | cut -c1-16)
-ledger_execs() { # executions of harness $1 on these sources
-  [ -f "$LEDGER" ] || { echo 0; return; }
-  awk -F'\t' -v h="$1" -v s="$SRC_HASH" '$2 == h && $3 == s { n += $5 } END { print n + 0 }' "$LEDGER"
+# firmware/fuzz/long-runs.tsv (committed, same format) keeps the clean long runs of
+# earlier checkouts: a long run goes on from their count on the same sources.
+RECORD="$FUZZ/long-runs.tsv"
+ledger_execs() { # executions of harness $1 on these sources, in the ledger and the record
+  local files=()
+  for f in "$LEDGER" "$RECORD"; do [ ! -f "$f" ] || files+=("$f"); done
+  [ "${#files[@]}" -gt 0 ] || { echo 0; return; }
+  # a line copied into the record and still in the ledger counts once
+  awk -F'\t' -v h="$1" -v s="$SRC_HASH" '$2 == h && $3 == s && !seen[$0]++ { n += $5 } END { print n + 0 }' "${files[@]}"
 }
 ledger_add() { # harness, executions, how it ended
   printf '%s\t%s\t%s\t%s\t%s\t%s\n' "$(date -u +%FT%TZ)" "$1" "$SRC_HASH" "$FLAVOUR" \
     "$2" "$3" >>"$LEDGER"
-  echo "fuzz: $1: $(ledger_execs "$1") executions clean on these sources (hash $SRC_HASH) in all runs of $LEDGER"
+  echo "fuzz: $1: $(ledger_execs "$1") executions clean on these sources (hash $SRC_HASH) in all runs of $LEDGER and $RECORD"
 }
 
 export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:symbolize=1}

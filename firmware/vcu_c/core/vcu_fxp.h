@@ -9,49 +9,65 @@
 
 #include <stdint.h>
 
+/* The ACSL contracts state what the safety layer's proofs (make prove, WP) use. */
+/*@ assigns \nothing;
+    ensures \result == (a < b ? a : b); */
 static inline int32_t vcu_min_i32(int32_t a, int32_t b)
 {
     return (a < b) ? a : b;
 }
+/*@ assigns \nothing;
+    ensures \result == (a > b ? a : b); */
 static inline int32_t vcu_max_i32(int32_t a, int32_t b)
 {
     return (a > b) ? a : b;
 }
 
+/*@ assigns \nothing;
+    ensures \result == (x < lo ? lo : (x > hi ? hi : x)); */
 static inline int32_t vcu_clamp_i32(int32_t x, int32_t lo, int32_t hi)
 {
     return (x < lo) ? lo : ((x > hi) ? hi : x);
 }
 
+/*@ assigns \nothing;
+    ensures \result >= 0; */
 static inline int32_t vcu_abs_i32(int32_t x)
 {
     return (x < 0) ? ((x == INT32_MIN) ? INT32_MAX : -x) : x;
 }
 
+/*@ assigns \nothing; */
 static inline int32_t vcu_sat_i64(int64_t x)
 {
     return (x > INT32_MAX) ? INT32_MAX : ((x < INT32_MIN) ? INT32_MIN : (int32_t)x);
 }
 
+/*@ assigns \nothing;
+    ensures \result == (x < INT16_MIN ? INT16_MIN : (x > INT16_MAX ? INT16_MAX : x)); */
 static inline int16_t vcu_sat_i16(int32_t x)
 {
     return (int16_t)vcu_clamp_i32(x, INT16_MIN, INT16_MAX);
 }
 
+/*@ assigns \nothing; */
 static inline uint16_t vcu_sat_u16(int32_t x)
 {
     return (uint16_t)vcu_clamp_i32(x, 0, UINT16_MAX);
 }
 
+/*@ assigns \nothing; */
 static inline int32_t vcu_add_sat(int32_t a, int32_t b)
 {
     return vcu_sat_i64((int64_t)a + b);
 }
+/*@ assigns \nothing; */
 static inline int32_t vcu_sub_sat(int32_t a, int32_t b)
 {
     return vcu_sat_i64((int64_t)a - b);
 }
 
+/*@ assigns \nothing; */
 static inline int32_t vcu_neg_sat(int32_t x)
 {
     return (x == INT32_MIN) ? INT32_MAX : -x;
@@ -60,6 +76,7 @@ static inline int32_t vcu_neg_sat(int32_t x)
 /* x * num / den rounded toward zero, saturated; a zero den gives 0 (callers' inputs
  * are validated, so this is a guard, not a result). The product of two int32 fits
  * int64; the quotient is saturated. */
+/*@ assigns \nothing; */
 static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
 {
     /* Frama-C EVA (make prove) keeps the signs of den apart, so that the guard below
@@ -71,6 +88,7 @@ static inline int32_t vcu_muldiv(int32_t x, int32_t num, int32_t den)
 /* Mechanical power P = T * w: W = dNm * rpm * (2 pi / 60) / 10. T * rpm fits int64
  * (at most 2^62); beyond +-2^40 the power saturates int32 anyway (2^31 W needs 2.1e11),
  * so the product is clamped there and the last factor keeps it in int64 (2^40 * 2^14). */
+/*@ assigns \nothing; */
 static inline int32_t vcu_power_W(int32_t trq_dNm, int32_t spd_rpm)
 {
     const int64_t lim = INT64_C(1099511627776); /* 2^40 */
@@ -81,6 +99,7 @@ static inline int32_t vcu_power_W(int32_t trq_dNm, int32_t spd_rpm)
 
 /* Torque for a power at a speed (dNm); zero at standstill, where no power flows.
  * |pwr_W| * 95493 < 2^31 * 2^17 fits int64. */
+/*@ assigns \nothing; */
 static inline int32_t vcu_trq_from_power_dNm(int32_t pwr_W, int32_t spd_rpm)
 {
     return (spd_rpm == 0) ? 0 : vcu_sat_i64(((int64_t)pwr_W * 95493) / ((int64_t)spd_rpm * 1000));
@@ -96,6 +115,7 @@ typedef struct {
     uint8_t n;
 } vcu_lut_t;
 
+/*@ assigns \nothing; */
 static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
 {
     if (t->n == 0u) {
@@ -109,6 +129,7 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
         return t->y[last];
     }
     uint32_t i = 1u;
+    /*@ loop assigns i; */
     while ((i < last) && (x > t->x[i])) { /* tables are short (<= 48 points): a scan is cheap */
         i++;
     }
@@ -131,12 +152,14 @@ static inline int32_t vcu_lut(const vcu_lut_t *t, int32_t x)
  * samples. */
 #define VCU_DEBOUNCE_UP 3u
 
+/*@ assigns \nothing; */
 static inline uint8_t vcu_debounce_cap(uint8_t limit_steps)
 {
     const uint32_t cap = VCU_DEBOUNCE_UP * (uint32_t)limit_steps;
     return (cap > UINT8_MAX) ? UINT8_MAX : (uint8_t)cap;
 }
 
+/*@ assigns \nothing; */
 static inline uint8_t vcu_debounce(uint8_t run, uint8_t deviates, uint8_t limit_steps)
 {
     const uint32_t cap = vcu_debounce_cap(limit_steps);

@@ -16,11 +16,14 @@ void vcu_safety_init(vcu_safety_t *s)
     s->release_wait = 1u;
 }
 
+/*@ assigns \nothing; */
 uint32_t vcu_sizeof_safety(void)
 {
     return (uint32_t)sizeof(vcu_safety_t);
 }
 
+/*@ assigns \nothing;
+    ensures \result == vcu_has(in, src); */
 static uint8_t has(const vcu_inputs_t *in, uint16_t src)
 {
     return (uint8_t)((in->valid & src) != 0u);
@@ -29,6 +32,11 @@ static uint8_t has(const vcu_inputs_t *in, uint16_t src)
 /* Torque-cutting conditions that the layer sees itself in the inputs: the drive
  * motor, the battery, their limits or the pedals lost, an accelerator or torque
  * monitoring fault. */
+/*@ assigns \nothing;
+    ensures \result != 0 <==>
+      ((in->valid & (VCU_SRC_TM | VCU_SRC_TM_LIM | VCU_SRC_BMS | VCU_SRC_BMS_LIM | VCU_SRC_PEDAL)) !=
+         (VCU_SRC_TM | VCU_SRC_TM_LIM | VCU_SRC_BMS | VCU_SRC_BMS_LIM | VCU_SRC_PEDAL) ||
+       s->acc_fault != 0 || s->trq_fault != 0); */
 static uint8_t torque_cut_inputs(const vcu_safety_t *s, const vcu_inputs_t *in)
 {
     const uint16_t needed = VCU_SRC_TM | VCU_SRC_TM_LIM | VCU_SRC_BMS | VCU_SRC_BMS_LIM | VCU_SRC_PEDAL;
@@ -80,6 +88,7 @@ uint16_t vcu_safety_rx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs
 
 /* Electric power of a machine for a shaft torque and speed (> 0 drawn), with the
  * calibration's efficiency, as the BMS limits are checked. */
+/*@ assigns \nothing; */
 static int32_t elec_W(int32_t trq_dNm, int32_t spd_rpm, const vcu_calib_t *cal)
 {
     const int32_t mech_W = vcu_power_W(trq_dNm, spd_rpm);
@@ -88,6 +97,7 @@ static int32_t elec_W(int32_t trq_dNm, int32_t spd_rpm, const vcu_calib_t *cal)
 }
 
 /* Largest torque magnitude whose electric power magnitude is at most p_W. */
+/*@ assigns \nothing; */
 static int32_t trq_for_elec_dNm(int32_t p_W, int32_t spd_rpm, uint8_t generating, const vcu_calib_t *cal)
 {
     const int32_t p = vcu_max_i32(p_W, 0);
@@ -96,11 +106,13 @@ static int32_t trq_for_elec_dNm(int32_t p_W, int32_t spd_rpm, uint8_t generating
     return vcu_trq_from_power_dNm(mech_W, vcu_abs_i32(spd_rpm));
 }
 
+/*@ assigns \nothing; */
 static int16_t hist_min(const int16_t h[HIST_LEN])
 {
     return (int16_t)vcu_min_i32(h[0], vcu_min_i32(h[1], h[2]));
 }
 
+/*@ assigns \nothing; */
 static int16_t hist_max(const int16_t h[HIST_LEN])
 {
     return (int16_t)vcu_max_i32(h[0], vcu_max_i32(h[1], h[2]));
@@ -110,6 +122,7 @@ static int16_t hist_max(const int16_t h[HIST_LEN])
  * commands (the transport delay is one to two steps) plus a tolerance, debounced
  * (vcu_debounce: a deviation present in more than a quarter of the samples counts). Returns 1 when the
  * machine deviates persistently. */
+/*@ assigns *run; */
 static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t act_dNm, uint8_t fresh,
                            const vcu_calib_t *cal)
 {
@@ -128,6 +141,7 @@ static uint8_t trq_monitor(uint8_t *run, const int16_t hist[HIST_LEN], int16_t a
 /* A latched fault clears only on a release of the accelerator that follows a press seen
  * while the fault was latched: a driver action after the fault, not the level of a pedal
  * that happens to be up (while braking it is up anyway). */
+/*@ assigns *pressed; */
 static void note_press(uint8_t fault, uint8_t *pressed, uint8_t pedal_ok, uint8_t released)
 {
     if (fault == 0u) {
@@ -139,6 +153,8 @@ static void note_press(uint8_t fault, uint8_t *pressed, uint8_t pedal_ok, uint8_
     }
 }
 
+/*@ requires \separated(s, cal, in);
+    assigns s->trq_mon_run[0 .. 2], s->trq_fault; */
 static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in, uint8_t released)
 {
     const uint8_t tm =
@@ -160,6 +176,8 @@ static void monitor_torques(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_i
 
 /* Engine ECU speed against the shaft while the clutch has been closed a few steps
  * (the ECU's frame lags the clutch by a step or two). */
+/*@ requires \separated(s, cal, in);
+    assigns s->eng_spd_run, s->eng_spd_fault; */
 static void monitor_engine_speed(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                                  uint8_t released)
 {
@@ -180,6 +198,10 @@ static void monitor_engine_speed(vcu_safety_t *s, const vcu_calib_t *cal, const 
     }
 }
 
+/*@ assigns cmd->tm_trq_dNm, cmd->isg_trq_dNm, cmd->eng_trq_dNm, cmd->eng_spd_req_rpm, cmd->eng_on,
+            cmd->clutch_closed, cmd->work_mode, cmd->series_sub;
+    ensures cmd->tm_trq_dNm == 0 && cmd->isg_trq_dNm == 0 && cmd->eng_trq_dNm == 0 && cmd->clutch_closed == 0;
+    ensures cmd->eng_on == 0; */
 static void safe_stop(vcu_outputs_t *cmd)
 {
     cmd->tm_trq_dNm = 0;
@@ -194,6 +216,8 @@ static void safe_stop(vcu_outputs_t *cmd)
 
 /* No positive torque towards the wheels: the drive motor at most 0, and with the
  * clutch closed the engine off and the ISG at most 0. */
+/*@ assigns cmd->tm_trq_dNm, cmd->eng_trq_dNm, cmd->isg_trq_dNm;
+    ensures vcu_no_drive(cmd); */
 static void no_drive_torque(vcu_outputs_t *cmd)
 {
     cmd->tm_trq_dNm = (int16_t)vcu_min_i32(cmd->tm_trq_dNm, 0);
@@ -203,6 +227,8 @@ static void no_drive_torque(vcu_outputs_t *cmd)
     }
 }
 
+/*@ assigns \nothing;
+    ensures \result == vcu_wheel_dNm(cmd); */
 static int32_t wheel_drive_dNm(const vcu_outputs_t *cmd)
 {
     return (int32_t)cmd->tm_trq_dNm +
@@ -212,6 +238,7 @@ static int32_t wheel_drive_dNm(const vcu_outputs_t *cmd)
 /* APU shaft on its own (clutch open): the ISG absorbs what the engine gives, no more,
  * and the engine gives no more than the ISG absorbs. Applied after every rule that
  * may cut one of the two. */
+/*@ assigns cmd->eng_trq_dNm, cmd->isg_trq_dNm; */
 static void apu_balance(vcu_outputs_t *cmd)
 {
     if (cmd->clutch_closed == 0u) {
@@ -226,12 +253,21 @@ static void apu_balance(vcu_outputs_t *cmd)
 
 /* Engine speed above which it gets no fuel: its maximum plus the cross-check's band, so
  * an APU's overshoot of its set-point does not cut it. */
+/*@ assigns \nothing;
+    ensures \result == cal->eng_spd_max_rpm + cal->eng_spd_plaus_rpm; */
 static int32_t eng_spd_over_rpm(const vcu_calib_t *cal)
 {
     return (int32_t)cal->eng_spd_max_rpm + (int32_t)cal->eng_spd_plaus_rpm;
 }
 
 /* R4: clutch and engine only where the engine can run, on a healthy engine side. */
+/*@ requires \separated(s, cal, in, cmd);
+    assigns cmd->eng_trq_dNm, cmd->isg_trq_dNm, cmd->eng_on, cmd->eng_spd_req_rpm, cmd->clutch_closed;
+    // it opens the clutch and stops the engine, never the reverse
+    ensures \old(cmd->clutch_closed) == 0 ==> cmd->clutch_closed == 0;
+    ensures \old(cmd->eng_on) == 0 ==> cmd->eng_on == 0;
+    ensures !(vcu_src(in, VCU_SRC_ENG) && vcu_src(in, VCU_SRC_ISG) && s->eng_spd_fault == 0) ==>
+              (cmd->eng_on == 0 && cmd->clutch_closed == 0); */
 static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                               vcu_outputs_t *cmd)
 {
@@ -266,6 +302,8 @@ static void rule_engine_speed(const vcu_safety_t *s, const vcu_calib_t *cal, con
 }
 
 /* R6: each machine within what it reports it can do now (nothing when unknown). */
+/*@ requires \separated(cal, in, cmd);
+    assigns cmd->tm_trq_dNm, cmd->isg_trq_dNm, cmd->eng_trq_dNm; */
 static void rule_limits(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd)
 {
     (void)cal;
@@ -283,6 +321,7 @@ static void rule_limits(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outp
 }
 
 /* The torque with its sign, its magnitude at most mag_dNm (>= 0). */
+/*@ assigns \nothing; */
 static int16_t trim_dNm(int16_t trq_dNm, int32_t mag_dNm)
 {
     const int32_t mag = vcu_min_i32(vcu_abs_i32(trq_dNm), vcu_max_i32(mag_dNm, 0));
@@ -293,17 +332,20 @@ static int16_t trim_dNm(int16_t trq_dNm, int32_t mag_dNm)
  * the strategy's APU table, so an absolute part plus a share of the power moved keeps
  * the rule out of normal driving. It is taken from the torques being judged (after any
  * trim), so a trimmed command is held to the margin of what it now moves. */
+/*@ assigns \nothing; */
 static int32_t battery_tol_W(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W)
 {
     const int32_t moved_W = vcu_add_sat(vcu_abs_i32(p_tm_W), vcu_abs_i32(p_isg_W));
     return vcu_add_sat((int32_t)cal->bms_pwr_tol_hW * 100, vcu_muldiv(moved_W, cal->bms_pwr_tol_pct, 100));
 }
 
+/*@ assigns \nothing; */
 static uint8_t over_discharge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W, int32_t dis_W)
 {
     return (uint8_t)(vcu_add_sat(p_tm_W, p_isg_W) > vcu_add_sat(dis_W, battery_tol_W(cal, p_tm_W, p_isg_W)));
 }
 
+/*@ assigns \nothing; */
 static uint8_t over_charge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg_W, int32_t chg_W)
 {
     return (uint8_t)(vcu_add_sat(p_tm_W, p_isg_W) < -vcu_add_sat(chg_W, battery_tol_W(cal, p_tm_W, p_isg_W)));
@@ -314,6 +356,7 @@ static uint8_t over_charge(const vcu_calib_t *cal, int32_t p_tm_W, int32_t p_isg
  * set-point disagree (spin-up, a wrong set-point) whichever is worse for the check:
  * a motoring ISG draws most at the higher speed and a generating one charges most at
  * it, and each offsets the other side least at the lower. */
+/*@ assigns \nothing; */
 static int32_t isg_spd_rpm(const vcu_inputs_t *in, const vcu_outputs_t *cmd, uint8_t high)
 {
     if (cmd->clutch_closed != 0u) {
@@ -326,6 +369,7 @@ static int32_t isg_spd_rpm(const vcu_inputs_t *in, const vcu_outputs_t *cmd, uin
 
 /* The ISG's electric power at its worst-case speed for a discharge (for_charge 0) or a
  * charge check (1). */
+/*@ assigns \nothing; */
 static int32_t isg_elec_W(const vcu_calib_t *cal, const vcu_inputs_t *in, const vcu_outputs_t *cmd,
                           uint8_t for_charge)
 {
@@ -336,6 +380,8 @@ static int32_t isg_elec_W(const vcu_calib_t *cal, const vcu_inputs_t *in, const 
 
 /* R7: the machines' electric power within the BMS limits (both 0 when the limits
  * frame is lost); drive motor first, then the ISG with the engine it balances. */
+/*@ requires \separated(cal, in, cmd);
+    assigns cmd->tm_trq_dNm, cmd->isg_trq_dNm, cmd->eng_trq_dNm; */
 static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_outputs_t *cmd)
 {
     const uint8_t lim_ok = has(in, VCU_SRC_BMS_LIM);
@@ -380,6 +426,8 @@ static void rule_battery(const vcu_calib_t *cal, const vcu_inputs_t *in, vcu_out
 }
 
 /* R8: drive torque rises at most by the calibrated step; braking is never limited. */
+/*@ requires \separated(s, cal, cmd);
+    assigns cmd->tm_trq_dNm, cmd->isg_trq_dNm, cmd->eng_trq_dNm; */
 static void rule_rate(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_outputs_t *cmd)
 {
     const int32_t drive = wheel_drive_dNm(cmd);
@@ -401,6 +449,8 @@ static void rule_rate(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_outputs
 
 /* After R7: the excess over R8's step comes off the engine (clutched), never off the
  * drive motor, whose torque R7 has just set against the battery. */
+/*@ requires \separated(s, cal, cmd);
+    assigns cmd->eng_trq_dNm; */
 static void rule_rate_engine(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_outputs_t *cmd)
 {
     const int32_t excess_dNm = wheel_drive_dNm(cmd) - (s->drive_prev_dNm + cal->drive_rate_max_dNm_per_step);
@@ -410,18 +460,24 @@ static void rule_rate_engine(const vcu_safety_t *s, const vcu_calib_t *cal, vcu_
 }
 
 /* No torque towards the wheels (R1, R5) as a predicate. */
+/*@ assigns \nothing;
+    ensures \result == 0 <==> vcu_no_drive(cmd); */
 static uint8_t drives(const vcu_outputs_t *cmd)
 {
     return (uint8_t)((cmd->tm_trq_dNm > 0) ||
                      ((cmd->clutch_closed != 0u) && ((cmd->eng_trq_dNm != 0) || (cmd->isg_trq_dNm > 0))));
 }
 
+/*@ assigns \nothing;
+    ensures \result != 0 <==> (lo <= x && x <= hi); */
 static uint8_t within(int32_t x, int32_t lo, int32_t hi)
 {
     return (uint8_t)((x >= lo) && (x <= hi));
 }
 
 /* R4 and R6 on the final command. */
+/*@ assigns \nothing;
+    ensures \result != 0 ==> vcu_engine_side(cal, in, cmd, s->clutch_prev, s->eng_spd_fault); */
 static uint8_t engine_side_holds(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                                  const vcu_outputs_t *cmd)
 {
@@ -446,6 +502,8 @@ static uint8_t engine_side_holds(const vcu_safety_t *s, const vcu_calib_t *cal, 
     return ok;
 }
 
+/*@ assigns \nothing;
+    ensures \result != 0 ==> vcu_within_limits(in, cmd); */
 static uint8_t limits_hold(const vcu_inputs_t *in, const vcu_outputs_t *cmd)
 {
     const int32_t curve_dNm = vcu_lut(&vcu_map_tm_max, vcu_abs_i32(in->tm_spd_rpm));
@@ -461,6 +519,7 @@ static uint8_t limits_hold(const vcu_inputs_t *in, const vcu_outputs_t *cmd)
                      within(cmd->eng_trq_dNm, 0, vcu_lut(&vcu_map_eng_full, n_eng)));
 }
 
+/*@ assigns \nothing; */
 static uint8_t battery_holds(const vcu_calib_t *cal, const vcu_inputs_t *in, const vcu_outputs_t *cmd)
 {
     const uint8_t lim_ok = has(in, VCU_SRC_BMS_LIM);
@@ -502,6 +561,8 @@ int32_t vcu_regen_delivered_dNm(const vcu_inputs_t *in, uint8_t clutch_closed)
 /* R2: the friction brake gives what the pedal asks minus the regenerative torque that
  * is both commanded and delivered, in the same step: a motor that does not follow (or
  * lags its command) leaves its share to the friction brake at once. */
+/*@ requires \valid_read(in) && \separated(cal, in, cmd);
+    assigns cmd->brk_fric_daNm; */
 static void rule_friction(const vcu_calib_t *cal, const vcu_inputs_t *in, uint16_t brk_pml,
                           vcu_outputs_t *cmd)
 {
@@ -518,6 +579,7 @@ static void rule_friction(const vcu_calib_t *cal, const vcu_inputs_t *in, uint16
     }
 }
 
+/*@ assigns \nothing; */
 static uint8_t changed(const vcu_outputs_t *a, const vcu_outputs_t *b)
 {
     return (uint8_t)((a->tm_trq_dNm != b->tm_trq_dNm) || (a->isg_trq_dNm != b->isg_trq_dNm) ||
@@ -526,6 +588,9 @@ static uint8_t changed(const vcu_outputs_t *a, const vcu_outputs_t *b)
                      (a->clutch_closed != b->clutch_closed));
 }
 
+/*@ requires rule < VCU_SAFETY_RULES;
+    requires \separated(s, before, after);
+    assigns s->hits[rule]; */
 static void count_hit(vcu_safety_t *s, uint32_t rule, const vcu_outputs_t *before, const vcu_outputs_t *after)
 {
     if ((changed(before, after) != 0u) && (s->hits[rule] < UINT32_MAX)) {
@@ -533,6 +598,7 @@ static void count_hit(vcu_safety_t *s, uint32_t rule, const vcu_outputs_t *befor
     }
 }
 
+/*@ assigns h[0 .. 2]; */
 static void push_hist(int16_t h[HIST_LEN], int16_t x)
 {
     h[2] = h[1];
