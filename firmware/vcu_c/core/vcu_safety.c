@@ -261,9 +261,9 @@ static int32_t eng_spd_over_rpm(const vcu_calib_t *cal)
 }
 
 /* R4: clutch and engine only where the engine can run, on a healthy engine side. */
+/* it opens the clutch and stops the engine, never the reverse */
 /*@ requires \separated(s, cal, in, cmd);
     assigns cmd->eng_trq_dNm, cmd->isg_trq_dNm, cmd->eng_on, cmd->eng_spd_req_rpm, cmd->clutch_closed;
-    // it opens the clutch and stops the engine, never the reverse
     ensures \old(cmd->clutch_closed) == 0 ==> cmd->clutch_closed == 0;
     ensures \old(cmd->eng_on) == 0 ==> cmd->eng_on == 0;
     ensures !(vcu_src(in, VCU_SRC_ENG) && vcu_src(in, VCU_SRC_ISG) && s->eng_spd_fault == 0) ==>

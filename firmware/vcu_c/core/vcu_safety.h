@@ -33,25 +33,27 @@ enum {
 
 /* The rules as ACSL predicates (Frama-C WP proves vcu_safety_tx/_rx against them:
  * `make prove`, docs/safety.md "Proven"). */
-/*@ // a source valid (1) or not (0): a logic function of its own, so that the code's test
-    // (vcu_safety.c's has()) and the rules below meet on the same term
-    logic integer vcu_has{L}(vcu_inputs_t *i, integer src) = ((i->valid & src) != 0) ? 1 : 0;
+/* vcu_has: a source valid (1) or not (0), a logic function of its own so that the code's
+ * test (vcu_safety.c's has()) and the rules meet on the same term.
+ * vcu_no_drive (R1, R5): no positive torque towards the wheels (with the clutch closed the
+ * engine and the ISG drive them too).
+ * vcu_regen_forward (R3): regenerative drive-motor torque only while the shaft turns forward.
+ * vcu_engine_side (R4): clutch and engine only where the engine can run, on a healthy engine
+ * side; with the clutch open the engine gives no more than the ISG absorbs.
+ * vcu_within_limits (R6): each machine within the limits it reports (0 while its limits
+ * frame is lost). vcu_wheel_dNm (R8): the torque towards the wheels. */
+/*@ logic integer vcu_has{L}(vcu_inputs_t *i, integer src) = ((i->valid & src) != 0) ? 1 : 0;
 
     predicate vcu_src{L}(vcu_inputs_t *i, integer src) = vcu_has(i, src) != 0;
 
     logic integer vcu_lim{L}(vcu_inputs_t *i, integer src, integer v) = (vcu_has(i, src) != 0) ? v : 0;
 
-    // R1, R5: no positive torque towards the wheels (with the clutch closed the engine
-    // and the ISG drive them too)
     predicate vcu_no_drive{L}(vcu_outputs_t *c) =
       c->tm_trq_dNm <= 0 && (c->clutch_closed != 0 ==> (c->eng_trq_dNm == 0 && c->isg_trq_dNm <= 0));
 
-    // R3: regenerative drive-motor torque only while the shaft turns forward
     predicate vcu_regen_forward{L}(vcu_calib_t *cal, vcu_inputs_t *i, vcu_outputs_t *c) =
       c->tm_trq_dNm < 0 ==> i->tm_spd_rpm > cal->regen_spd_min_rpm;
 
-    // R4: clutch and engine only where the engine can run, on a healthy engine side;
-    // with the clutch open the engine gives no more than the ISG absorbs
     predicate vcu_engine_side{L}(vcu_calib_t *cal, vcu_inputs_t *i, vcu_outputs_t *c,
                                  integer clutch_prev, integer eng_spd_fault) =
       (!(vcu_src(i, VCU_SRC_ENG) && vcu_src(i, VCU_SRC_ISG) && eng_spd_fault == 0) ==>
@@ -66,7 +68,6 @@ enum {
           i->eng_spd_rpm <= cal->eng_spd_max_rpm + cal->eng_spd_plaus_rpm &&
           (c->clutch_closed != 0 ==> i->tm_spd_rpm >= cal->eng_spd_min_rpm)));
 
-    // R6: each machine within the limits it reports (0 while its limits frame is lost)
     predicate vcu_within_limits{L}(vcu_inputs_t *i, vcu_outputs_t *c) =
       -vcu_lim(i, VCU_SRC_TM_LIM, i->tm_trq_gen_max_dNm) <= c->tm_trq_dNm <=
         vcu_lim(i, VCU_SRC_TM_LIM, i->tm_trq_mot_max_dNm) &&
@@ -74,7 +75,6 @@ enum {
         vcu_lim(i, VCU_SRC_ISG_LIM, i->isg_trq_mot_max_dNm) &&
       0 <= c->eng_trq_dNm;
 
-    // R8: the torque towards the wheels
     logic integer vcu_wheel_dNm{L}(vcu_outputs_t *c) =
       c->tm_trq_dNm + (c->clutch_closed != 0 ? c->eng_trq_dNm + c->isg_trq_dNm : 0);
 */
@@ -89,35 +89,36 @@ uint32_t vcu_sizeof_safety(void);
 
 /* Input hook: updates the layer's state from this step's inputs, adds its flags to
  * *faults, and returns the accelerator (pml) the strategy may act on. */
+/* R5: a torque-cutting condition seen in the inputs holds the release latch (cut_latches), and
+ * only a released accelerator, seen in a valid pedal frame, lets it go (release_by_driver).
+ * R1's inputs: the brake as the pedal frame gives it (at most 1000), held while the frame is
+ * lost (brake_held); both pedals pressed set the override, which only a release clears. The
+ * strategy sees an accelerator only while drive is allowed (drive_gate). */
 /*@ requires \valid(s) && \valid_read(cal) && \valid_read(in) && \valid(faults);
     requires \separated(s, cal, in, faults);
     assigns s->acc_fault, s->brake_override, s->brk_held_pml, s->release_wait, *faults;
-    // R5: a torque-cutting condition seen in the inputs holds the release latch ...
     ensures cut_latches:
       ((in->valid & (VCU_SRC_TM | VCU_SRC_TM_LIM | VCU_SRC_BMS | VCU_SRC_BMS_LIM | VCU_SRC_PEDAL)) !=
          (VCU_SRC_TM | VCU_SRC_TM_LIM | VCU_SRC_BMS | VCU_SRC_BMS_LIM | VCU_SRC_PEDAL) ||
        s->acc_fault != 0 || s->trq_fault != 0) ==> s->release_wait != 0;
-    // ... and only a released accelerator, seen in a valid pedal frame, lets it go
     ensures release_by_driver:
       (\old(s->release_wait) != 0 && s->release_wait == 0) ==>
         (vcu_src(in, VCU_SRC_PEDAL) && in->acc_pedal_pml <= cal->pedal_deadband_pml);
     ensures acc_range: (vcu_src(in, VCU_SRC_PEDAL) && in->acc_pedal_pml > 1000) ==> s->acc_fault != 0;
-    // R1's inputs: the brake as the pedal frame gives it (at most 1000), held while the
-    // frame is lost; both pedals pressed set the override, which only a release clears
     ensures brake_held:
       vcu_src(in, VCU_SRC_PEDAL) ?
         s->brk_held_pml == (in->brk_pedal_pml < 1000 ? in->brk_pedal_pml : 1000) :
         s->brk_held_pml == \old(s->brk_held_pml);
     ensures both_pedals:
       (vcu_src(in, VCU_SRC_PEDAL) && in->acc_pedal_pml > cal->pedal_both_pml &&
-       (in->brk_pedal_pml < 1000 ? in->brk_pedal_pml : 1000) > cal->pedal_both_pml) ==> s->brake_override != 0;
+       (in->brk_pedal_pml < 1000 ? in->brk_pedal_pml : 1000) > cal->pedal_both_pml) ==>
+        s->brake_override != 0;
     ensures override_release:
       (\old(s->brake_override) != 0 && s->brake_override == 0) ==>
         (vcu_src(in, VCU_SRC_PEDAL) && in->acc_pedal_pml <= cal->pedal_deadband_pml);
     ensures acc_fault_release:
       (\old(s->acc_fault) != 0 && s->acc_fault == 0) ==>
         (vcu_src(in, VCU_SRC_PEDAL) && in->acc_pedal_pml <= cal->pedal_deadband_pml);
-    // the strategy sees an accelerator only while drive is allowed
     ensures drive_gate:
       \result != 0 ==>
         (vcu_src(in, VCU_SRC_PEDAL) && s->release_wait == 0 && s->acc_fault == 0 && s->brake_override == 0 &&
@@ -126,18 +127,19 @@ uint16_t vcu_safety_rx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs
 
 /* Output hook: enforces the rules on cmd (the strategy's proposal, changed in place)
  * and adds the layer's flags to cmd->fault_flags. */
+/* R1 (brake_priority): brake pressed (the held reading while the pedal frame is lost), or
+ * both pedals. R5 (no_drive_unless_allowed): no drive without a valid pedal, while the
+ * release latch is set, on an accelerator fault. R5 (torque_cut_stops): a torque-cutting
+ * fault (the strategy's safe stop, the drive motor or the BMS lost, torque monitoring) stops
+ * the drive and sets the latch that only the accelerator's release clears (vcu_safety_rx);
+ * this hook never clears it. pedal_state_kept: rx alone updates the driver's state. */
 /*@ requires \valid(s) && \valid_read(cal) && \valid_read(in) && \valid(cmd);
     requires \separated(s, cal, in, cmd);
     assigns *s, *cmd;
-    // R1: brake pressed (the held reading while the pedal frame is lost), or both pedals
     ensures brake_priority:
       (s->brk_held_pml > cal->pedal_deadband_pml || s->brake_override != 0) ==> vcu_no_drive(cmd);
-    // R5: no drive without a valid pedal, while the release latch is set, on an accelerator fault
     ensures no_drive_unless_allowed:
       (!vcu_src(in, VCU_SRC_PEDAL) || s->release_wait != 0 || s->acc_fault != 0) ==> vcu_no_drive(cmd);
-    // R5: a torque-cutting fault (the strategy's safe stop, the drive motor or the BMS
-    // lost, torque monitoring) stops the drive and sets the latch that only the
-    // accelerator's release clears (vcu_safety_rx); this hook never clears it
     ensures torque_cut_stops:
       ((\old(cmd->fault_flags) & VCU_F_SAFE_STOP) != 0 || !vcu_src(in, VCU_SRC_TM) ||
        !vcu_src(in, VCU_SRC_BMS) || s->trq_fault != 0) ==>
@@ -157,7 +159,6 @@ uint16_t vcu_safety_rx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs
     ensures rate:
       vcu_wheel_dNm(cmd) <= (\old(s->drive_prev_dNm) + cal->drive_rate_max_dNm_per_step > 0 ?
                               \old(s->drive_prev_dNm) + cal->drive_rate_max_dNm_per_step : 0);
-    // what this hook leaves of the driver's state: rx alone updates it
     ensures pedal_state_kept:
       s->brk_held_pml == \old(s->brk_held_pml) && s->brake_override == \old(s->brake_override) &&
       s->acc_fault == \old(s->acc_fault);
@@ -176,7 +177,8 @@ void vcu_safety_tx(vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *
       (((vcu_src(in, VCU_SRC_PEDAL) && s->release_wait == 0 && s->acc_fault == 0 && s->brake_override == 0 &&
          s->brk_held_pml <= cal->pedal_deadband_pml) || vcu_no_drive(cmd)) &&
        vcu_regen_forward(cal, in, cmd) && vcu_engine_side(cal, in, cmd, s->clutch_prev, s->eng_spd_fault) &&
-       vcu_within_limits(in, cmd) && vcu_wheel_dNm(cmd) <= s->drive_prev_dNm + cal->drive_rate_max_dNm_per_step); */
+       vcu_within_limits(in, cmd) &&
+       vcu_wheel_dNm(cmd) <= s->drive_prev_dNm + cal->drive_rate_max_dNm_per_step); */
 uint8_t vcu_safety_rules_hold(const vcu_safety_t *s, const vcu_calib_t *cal, const vcu_inputs_t *in,
                               const vcu_outputs_t *cmd);
 
